@@ -1,0 +1,379 @@
+"""Gymnasium environments: steer the endoscope's tip to a target in a moving, compliant lumen."""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from dataclasses import replace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from jedp.envs.targets import resolve_target_list
+from jedp.sim import EndoscopePhysics, RobotConfig, SimConfig, Stomach, StomachConfig, Vessel, VesselConfig
+from jedp.sim.anatomy import Anatomy
+
+OBS_DIM = 15
+ACT_DIM = 5
+ACTION_LIMIT = 0.4
+OBS_NAMES = (
+    "tip_x_mm", "tip_y_mm", "tip_z_mm",
+    "tip_vx_mm_s", "tip_vy_mm_s", "tip_vz_mm_s",
+    "C1_mm", "C2_mm", "C3_mm", "C4_mm", "M_mm",
+    "contact_fx_n", "contact_fy_n", "contact_fz_n",
+    "contact_flag",
+)  # fmt: skip
+ACTION_NAMES = ("C1", "C2", "C3", "C4", "M")
+
+_OBS_HIGH = np.array([500.0] * 3 + [1e4] * 3 + [500.0] * 5 + [100.0] * 3 + [1.0], np.float32)
+_OBS_LOW = np.concatenate([-_OBS_HIGH[:6], np.zeros(5, np.float32), -_OBS_HIGH[11:14], [0.0]]).astype(np.float32)
+
+
+class EndoscopeEnv(gym.Env):
+    """Navigate a tendon-driven deformable endoscope's tip to a target inside moving anatomy.
+
+    One implementation serves every anatomy (``Stomach``, ``Vessel``): the anatomy is passed in.
+
+    ## Action space
+    ``Box(-0.4, 0.4, (5,), float32)``; out-of-box actions are clipped, non-finite ones raise ``ValueError``.
+
+    | idx | name | meaning                                                                      |
+    |-----|------|------------------------------------------------------------------------------|
+    | 0-3 | C1-C4| increment of the cable pull, ``tendon_gain_mm`` mm per unit, integrated and clipped to [0, 6] mm |
+    | 4   | M    | increment of insertion depth, ``insertion_gain_mm`` mm per unit, integrated and clipped to [0, insertion_max_mm] |
+
+    C1 lies on +y, C2 on +z, C3 on -y, C4 on -z; pulling a cable bends the tip towards its side. Opposite
+    cables form an antagonistic pair: the net pull of the pair bends the robot, the other cable is slack.
+
+    ## Observation space
+    ``Box((15,), float32)`` in mm, mm/s and N, in this order:
+
+    | idx   | observation                                                        |
+    |-------|--------------------------------------------------------------------|
+    | 0-2   | tip position (world frame; origin at the end of the entry guide)   |
+    | 3-5   | tip velocity                                                       |
+    | 6-10  | previous actuation: commanded C1..C4 pulls and insertion depth (mm)|
+    | 11-13 | net contact force on the robot (N)                                 |
+    | 14    | contact flag (1 when any robot link touches the anatomy)           |
+
+    ## Rewards (each term in ``info["reward_terms"]``)
+    ``progress_weight * (d_prev - d)`` (dense progress, mm) ``- step_penalty``
+    ``- path_weight * tip path this step (mm)`` ``- contact_weight * |F_contact| (N)``
+    ``+ success_bonus`` when the tip is within ``success_radius_mm`` (3 mm) of the target, which terminates.
+
+    ## Episode
+    Starts with a straight robot at zero actuation, its tip ``initial_tip_x_mm`` ahead of the entry guide,
+    a target from the selected list (``options={"target_index": i}`` picks one, otherwise
+    ``np_random``), and the anatomy's motion at a random phase drawn from ``np_random``. One step
+    commands the action and advances ``control_period_s`` (0.06 s: the paper's 6 cycles of 10 ms) of
+    simulated time in ``control_period_s / timestep_s`` MuJoCo steps. Unstable physics (a MuJoCo
+    divergence warning or a non-finite state) ends the episode with ``truncated=True`` and
+    ``info["sim_unstable"]=True``; the observation stays finite.
+
+    ## Arguments
+    | kwarg               | default   | meaning                                                   |
+    |---------------------|-----------|-----------------------------------------------------------|
+    | ``anatomy``         | -         | an ``Anatomy`` instance (the registered ids pass one in)  |
+    | ``young_modulus``   | 15000     | robot Young's modulus (Pa = SOFA mm·g·s units)            |
+    | ``poisson_ratio``   | 0.3       | robot Poisson ratio                                       |
+    | ``target_list``     | ``"A"``   | ``"A"`` (training), ``"B"`` (evaluation) or an (n, 3) array |
+    | ``robot``           | default   | a ``RobotConfig`` (E and nu above override its fields)    |
+    | ``sim``             | default   | a ``SimConfig`` (time step, control period)               |
+    | ``tendon_gain_mm``  | 1.0       | cable pull per unit action                                |
+    | ``insertion_gain_mm``| 2.5      | insertion per unit action                                 |
+    | ``probe_period_s``  | 0.02      | duration of one exploratory probe (``probe``)             |
+    | ``render_mode``     | None      | ``"rgb_array"`` or ``"human"``                            |
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 17}
+
+    def __init__(
+        self,
+        anatomy: Anatomy,
+        *,
+        young_modulus: float = 15000.0,
+        poisson_ratio: float = 0.3,
+        target_list: str | np.ndarray = "A",
+        robot: RobotConfig | None = None,
+        sim: SimConfig | None = None,
+        tendon_gain_mm: float = 1.0,
+        insertion_gain_mm: float = 2.5,
+        probe_period_s: float = 0.02,
+        success_radius_mm: float = 3.0,
+        progress_weight: float = 1.0,
+        step_penalty: float = 0.05,
+        path_weight: float = 0.02,
+        contact_weight: float = 1.0,
+        success_bonus: float = 10.0,
+        render_mode: str | None = None,
+        width: int = 640,
+        height: int = 480,
+        camera: str = "side",
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        for name, value in (("tendon_gain_mm", tendon_gain_mm), ("insertion_gain_mm", insertion_gain_mm),
+                            ("probe_period_s", probe_period_s), ("success_radius_mm", success_radius_mm)):  # fmt: skip
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        robot = robot or RobotConfig()
+        self.robot_cfg = replace(robot, young_modulus=float(young_modulus), poisson_ratio=float(poisson_ratio))
+        self.physics = EndoscopePhysics(self.robot_cfg, anatomy, sim)
+        self.target_positions_mm, self.target_branches = resolve_target_list(anatomy.name, target_list)
+        self.action_gains_mm = np.array([tendon_gain_mm] * 4 + [insertion_gain_mm])
+        self.probe_substeps = max(1, int(round(probe_period_s / self.physics.sim_cfg.timestep_s)))
+        self.success_radius_mm = success_radius_mm
+        self.weights = {
+            "progress": progress_weight,
+            "step": step_penalty,
+            "path": path_weight,
+            "contact": contact_weight,
+            "success": success_bonus,
+        }
+        self.action_space = spaces.Box(-ACTION_LIMIT, ACTION_LIMIT, (ACT_DIM,), np.float32)
+        self.observation_space = spaces.Box(_OBS_LOW, _OBS_HIGH, dtype=np.float32)
+        self.render_mode = render_mode
+        self._render_size = (height, width)
+        self._camera = camera
+        self._renderer = None
+        self._viewer = None
+        self._warned_no_display = False
+        self._target_site = self.physics.model.site("target").id
+        self.target_index = 0
+        self._target = self.target_positions_mm[0]
+        self._distance = 0.0
+        self._last_obs = np.zeros(OBS_DIM, np.float32)
+        self.probe_path_mm = 0.0
+
+    # ------------------------------------------------------------ Gymnasium API
+    @property
+    def model(self):
+        return self.physics.model
+
+    @property
+    def data(self):
+        return self.physics.data
+
+    @property
+    def target_mm(self) -> np.ndarray:
+        return self._target
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        n = len(self.target_positions_mm)
+        if "target_index" in options:
+            idx = int(options["target_index"])
+            if not 0 <= idx < n:
+                raise ValueError(f"target_index must lie in [0, {n}), got {idx}")
+        else:
+            idx = int(self.np_random.integers(n))
+        self.target_index = idx
+        self._target = self.target_positions_mm[idx]
+        self.physics.model.site_pos[self._target_site] = self._target * 1e-3
+        phase = float(self.np_random.uniform(0.0, self.physics.anatomy.motion_period_s))
+        self.physics.reset(time_offset_s=phase)
+        self.probe_path_mm = 0.0
+        self._distance = self._distance_to_target()
+        obs = self._observe()
+        return obs, self._info(success=False, unstable=False, terms={})
+
+    def step(self, action):
+        delta = self._check_action(action)
+        phys = self.physics
+        path_before = phys.tip_path_mm
+        prev_d = self._distance
+        phys.set_actuation(phys.pulls_mm + delta[:4], phys.insertion_mm + delta[4])
+        stable = phys.step()
+        if not stable:
+            info = self._info(success=False, unstable=True, terms={})
+            return self._last_obs.copy(), 0.0, False, True, info
+        obs = self._observe()
+        d = self._distance = self._distance_to_target()
+        success = d <= self.success_radius_mm
+        w = self.weights
+        terms = {
+            "progress": w["progress"] * (prev_d - d),
+            "step": -w["step"],
+            "path": -w["path"] * (phys.tip_path_mm - path_before),
+            "contact": -w["contact"] * float(np.linalg.norm(phys.contact_force_n)),
+            "success": w["success"] if success else 0.0,
+        }
+        reward = float(sum(terms.values()))
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, bool(success), False, self._info(success=success, unstable=False, terms=terms)
+
+    # ------------------------------------------------------------ model-level interface (Jacobian probes)
+    def probe(self, action_delta: np.ndarray, *, contacts: bool = False) -> tuple[np.ndarray, bool]:
+        """Apply a small actuation increment (action units) for ``probe_period_s`` and observe.
+
+        Collision detection is off during the probe unless ``contacts`` is True (the paper skips collision
+        checking for its small exploratory moves). Simulated time passes (the anatomy keeps moving) and
+        the tip's motion counts into the trajectory length, and apart into ``probe_path_mm``.
+        Returns (observation, stable).
+        """
+        delta = self._check_action(action_delta, clip=False) * self.action_gains_mm
+        phys = self.physics
+        before = phys.tip_path_mm
+        phys.set_actuation(phys.pulls_mm + delta[:4], phys.insertion_mm + delta[4])
+        if contacts:
+            stable = phys.step(self.probe_substeps)
+        else:
+            with phys.contacts_disabled():
+                stable = phys.step(self.probe_substeps)
+        self.probe_path_mm += phys.tip_path_mm - before
+        if not stable:
+            return self._last_obs.copy(), False
+        self._distance = self._distance_to_target()
+        return self._observe(), True
+
+    def save_state(self):
+        """Snapshot of the full physics state (and the episode bookkeeping that depends on it)."""
+        return (self.physics.save_state(), self._distance, self.probe_path_mm, self._last_obs.copy())
+
+    def restore_state(self, snapshot) -> None:
+        state, self._distance, self.probe_path_mm, last = snapshot
+        self.physics.restore_state(state)
+        self._last_obs = last.copy()
+
+    def observation(self) -> np.ndarray:
+        """The current observation without stepping."""
+        return self._observe()
+
+    # ------------------------------------------------------------ helpers
+    def _check_action(self, action, clip: bool = True) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape != (ACT_DIM,):
+            raise ValueError(f"action must have shape ({ACT_DIM},), got {np.shape(action)}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"action must be finite, got {a.tolist()} (NaN/inf in the policy output?)")
+        if clip:
+            a = np.clip(a, -ACTION_LIMIT, ACTION_LIMIT)
+        return a * self.action_gains_mm if clip else a
+
+    def _distance_to_target(self) -> float:
+        return float(np.linalg.norm(self.physics.tip_pos_mm - self._target))
+
+    def _observe(self) -> np.ndarray:
+        p = self.physics
+        obs = np.concatenate(
+            [p.tip_pos_mm, p.tip_vel_mm_s, p.actuation_mm, p.contact_force_n, [1.0 if p.in_contact else 0.0]]
+        ).astype(np.float32)
+        obs = np.clip(np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0), _OBS_LOW, _OBS_HIGH)
+        self._last_obs = obs
+        return obs.copy()
+
+    def _info(self, *, success: bool, unstable: bool, terms: dict[str, float]) -> dict[str, Any]:
+        p = self.physics
+        info: dict[str, Any] = {
+            "is_success": bool(success),
+            "distance_mm": self._distance,
+            "path_length_mm": p.tip_path_mm,
+            "probe_path_mm": self.probe_path_mm,
+            "target_index": self.target_index,
+            "target_mm": self._target.copy(),
+            "branch": self.target_branches[self.target_index],
+            "sim_unstable": bool(unstable),
+            "sim_time_s": float(p.data.time),
+            "reward_terms": terms,
+        }
+        for k, v in terms.items():
+            info[f"reward_{k}"] = v
+        if unstable:
+            info["unstable_reason"] = p.unstable_reason
+        return info
+
+    # ------------------------------------------------------------ rendering
+    def render(self):
+        if self.render_mode == "rgb_array":
+            return self.render_rgb()
+        if self.render_mode == "human":
+            if self._viewer is None:
+                if not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
+                    if not self._warned_no_display:
+                        gym.logger.warn("render_mode='human' needs a display; none found, so nothing is shown")
+                        self._warned_no_display = True
+                    return None
+                import mujoco.viewer
+
+                self._viewer = mujoco.viewer.launch_passive(self.model, self.data)
+            self._viewer.sync()
+        return None
+
+    def render_rgb(self, camera: str | None = None) -> np.ndarray:
+        import mujoco
+
+        if self._renderer is None:
+            h, w = self._render_size
+            self._renderer = mujoco.Renderer(self.model, height=h, width=w)
+        opt = mujoco.MjvOption()
+        opt.sitegroup[3] = 1
+        self._renderer.update_scene(self.data, camera=camera or self._camera, scene_option=opt)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+
+
+def make_anatomy(
+    anatomy: str, *, peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None
+) -> Anatomy:
+    """An anatomy by name with the two knobs the study varies."""
+    if anatomy == "stomach":
+        cfg = StomachConfig(peristalsis_scale=peristalsis_scale)
+        if tissue_young_modulus is not None:
+            cfg = replace(cfg, tissue=replace(cfg.tissue, young_modulus=tissue_young_modulus))
+        return Stomach(cfg)
+    if anatomy == "vessel":
+        cfg = VesselConfig(peristalsis_scale=peristalsis_scale)
+        if tissue_young_modulus is not None:
+            cfg = replace(cfg, tissue=replace(cfg.tissue, young_modulus=tissue_young_modulus))
+        return Vessel(cfg)
+    raise ValueError(f"unknown anatomy {anatomy!r}; expected 'stomach' or 'vessel'")
+
+
+#: Insertion range laid out for each anatomy (the vessel's targets lie deeper).
+INSERTION_MAX_MM = {"stomach": 50.0, "vessel": 90.0}
+
+
+def make_anatomy_env(
+    anatomy: str,
+    *,
+    peristalsis_scale: float = 1.0,
+    tissue_young_modulus: float | None = None,
+    robot: RobotConfig | None = None,
+    **kwargs: Any,
+) -> EndoscopeEnv:
+    robot = robot or RobotConfig(insertion_max_mm=INSERTION_MAX_MM[anatomy])
+    return EndoscopeEnv(
+        make_anatomy(anatomy, peristalsis_scale=peristalsis_scale, tissue_young_modulus=tissue_young_modulus),
+        robot=robot,
+        **kwargs,
+    )
+
+
+class StomachEnv(EndoscopeEnv):
+    """``JEDP/Stomach-v0``: a peristaltic stomach (see ``EndoscopeEnv`` and ``jedp.sim.anatomy.Stomach``)."""
+
+    def __init__(self, peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None, **kwargs: Any):
+        kwargs.setdefault("robot", RobotConfig(insertion_max_mm=INSERTION_MAX_MM["stomach"]))
+        super().__init__(make_anatomy("stomach", peristalsis_scale=peristalsis_scale,
+                                      tissue_young_modulus=tissue_young_modulus), **kwargs)  # fmt: skip
+
+
+class VesselEnv(EndoscopeEnv):
+    """``JEDP/Vessel-v0``: a bifurcated vessel with pulsatile flow (see ``jedp.sim.anatomy.Vessel``)."""
+
+    def __init__(self, peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None, **kwargs: Any):
+        kwargs.setdefault("robot", RobotConfig(insertion_max_mm=INSERTION_MAX_MM["vessel"]))
+        super().__init__(make_anatomy("vessel", peristalsis_scale=peristalsis_scale,
+                                      tissue_young_modulus=tissue_young_modulus), **kwargs)  # fmt: skip

@@ -1,0 +1,293 @@
+"""The compiled robot + anatomy model and the operations a task needs on it.
+
+``EndoscopePhysics`` owns one ``MjModel``/``MjData`` pair and knows the robot's elements by name. It
+turns actuation (cable pulls and insertion depth in mm) into servo set-points, advances time with the
+anatomy's wall motion and flow applied at every substep, reads the sensors, detects instability, and
+saves/restores the full physics state. It knows nothing about targets or rewards.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from jedp.sim.anatomy import Anatomy
+from jedp.sim.robot import RobotConfig, add_robot, cable_targets
+
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+_DIVERGENCE_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Time stepping of the simulation."""
+
+    timestep_s: float = 0.005
+    """MuJoCo time step. The ``discrete`` integrator is clean up to 5 ms at 15 kPa and diverges at 10 ms."""
+    control_period_s: float = 0.06
+    """Simulated time per RL step: the paper's 6 scene cycles of 10 ms."""
+    gravity: bool = False
+    """Gravity on the robot (off as in the authors' SOFA scene; a 15 kPa rod cannot carry its weight)."""
+    solver_iterations: int = 30
+    """Constraint solver iterations per step."""
+
+    def __post_init__(self) -> None:
+        if not (0 < self.timestep_s <= 0.01):
+            raise ValueError(f"timestep_s must lie in (0, 0.01], got {self.timestep_s!r}")
+        if not (self.control_period_s >= self.timestep_s):
+            raise ValueError(f"control_period_s must be >= timestep_s, got {self.control_period_s!r}")
+
+    @property
+    def substeps(self) -> int:
+        return max(1, int(round(self.control_period_s / self.timestep_s)))
+
+
+@dataclass
+class PhysicsState:
+    """Everything needed to put the physics back exactly where it was."""
+
+    mj_state: np.ndarray
+    pulls_mm: np.ndarray
+    insertion_mm: float
+    setpoint_mm: np.ndarray
+    time_offset_s: float
+    tip_path_mm: float
+    warnings: np.ndarray
+
+
+class EndoscopePhysics:
+    """Robot + anatomy, compiled, with named access to the parts a task uses."""
+
+    def __init__(self, robot: RobotConfig, anatomy: Anatomy, sim: SimConfig | None = None) -> None:
+        self.robot_cfg = robot
+        self.anatomy = anatomy
+        self.sim_cfg = sim or SimConfig()
+        self.spec = self._build_spec()
+        self.model = self.spec.compile()
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.tip_site = m.site("tip").id
+        self.link_bodies = np.array([m.body(n).id for n in self.names.links])
+        self.cable_actuators = np.array([m.actuator(n).id for n in self.names.cable_actuators])
+        self.insertion_actuator = m.actuator(self.names.insertion_actuator).id
+        self.insertion_qpos = m.jnt_qposadr[m.joint(self.names.insertion_joint).id]
+        self.tendon_ids = np.array([m.tendon(n).id for n in self.names.tendons])
+        wall_joints = [m.joint(n).id for n in anatomy.patches.joint_names]
+        self.wall_qpos = m.jnt_qposadr[wall_joints]
+        self.wall_dof = m.jnt_dofadr[wall_joints]
+        self.wall_k = np.asarray(anatomy.patches.stiffness)
+        self._sens = {n: (m.sensor_adr[m.sensor(n).id], m.sensor_dim[m.sensor(n).id]) for n in ("tip_pos", "tip_vel", "contact")}
+        anatomy.link_area_m2 = 2.0 * robot.radius_m * robot.link_length_m
+        # Rest lengths of the cables with the robot straight.
+        mujoco.mj_forward(m, self.data)
+        self.cable_rest_m = self.data.ten_length[self.tendon_ids].copy()
+        self.pulls_mm = np.zeros(4)
+        self.insertion_mm = 0.0
+        # Set-points the servos track: they slew towards the command at the motors' top speed.
+        self.setpoint_mm = np.zeros(5)
+        dt = self.sim_cfg.timestep_s
+        self._max_slew_mm = dt * np.array([robot.cable_speed_mm_s] * 4 + [robot.insertion_speed_mm_s])
+        self.time_offset_s = 0.0
+        self.tip_path_mm = 0.0
+        self.unstable_reason: str | None = None
+        self.reset()
+
+    # ---------------------------------------------------------------- build
+    def _build_spec(self) -> mujoco.MjSpec:
+        spec = mujoco.MjSpec()
+        spec.modelname = f"jedp_{self.anatomy.name}"
+        opt = spec.option
+        opt.timestep = self.sim_cfg.timestep_s
+        opt.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE
+        opt.gravity = [0.0, 0.0, -9.81] if self.sim_cfg.gravity else [0.0, 0.0, 0.0]
+        opt.iterations = self.sim_cfg.solver_iterations
+        spec.visual.global_.offwidth = 1920
+        spec.visual.global_.offheight = 1080
+        spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
+        spec.visual.headlight.diffuse = [0.6, 0.6, 0.6]
+        spec.stat.center = [0.04, 0.0, -0.01]
+        spec.stat.extent = 0.12
+        spec.worldbody.add_light(pos=[0.05, -0.2, 0.3], dir=[0, 0.5, -1], diffuse=[0.5, 0.5, 0.5])
+        spec.worldbody.add_camera(name="side", pos=[0.045, -0.22, 0.0], xyaxes=[1, 0, 0, 0, 0, 1], fovy=45)
+        spec.worldbody.add_camera(name="top", pos=[0.045, 0.0, 0.22], xyaxes=[1, 0, 0, 0, 1, 0], fovy=45)
+        self.anatomy.build(spec)
+        # Where the task's target is drawn (moved by the env; a site has no physical effect).
+        spec.worldbody.add_site(name="target", pos=[0, 0, 0], size=[0.0015, 0, 0], rgba=[0.1, 0.9, 0.1, 1.0])
+        tip_offset = self.robot_cfg.radius_mm
+        base = self.anatomy.robot_base_pos_m(self.robot_cfg.length_mm, tip_offset)
+        self.names = add_robot(spec, self.robot_cfg, base)
+        s = spec.add_sensor(name="tip_pos", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE)
+        s.objname = "tip"
+        s = spec.add_sensor(name="tip_vel", type=mujoco.mjtSensor.mjSENS_FRAMELINVEL, objtype=mujoco.mjtObj.mjOBJ_SITE)
+        s.objname = "tip"
+        # Net contact force between the robot (subtree of its first link) and everything else.
+        s = spec.add_sensor(name="contact", type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=mujoco.mjtObj.mjOBJ_XBODY)
+        s.objname = self.names.links[0]
+        s.intprm = [3, 3, 1]  # data = found|force, reduce = netforce, num = 1
+        return spec
+
+    # ---------------------------------------------------------------- state
+    def reset(self, time_offset_s: float = 0.0) -> None:
+        """Straight robot, zero actuation, walls at their prescribed position for ``time_offset_s``."""
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        self.time_offset_s = float(time_offset_s)
+        self.pulls_mm[:] = 0.0
+        self.insertion_mm = 0.0
+        self.setpoint_mm[:] = 0.0
+        self.tip_path_mm = 0.0
+        self.unstable_reason = None
+        self._apply_setpoint()
+        d.qpos[self.wall_qpos] = self.anatomy.wall_displacement_m(self.time_offset_s)
+        self._apply_loads()
+        mujoco.mj_forward(m, d)
+
+    def save_state(self) -> PhysicsState:
+        m, d = self.model, self.data
+        buf = np.empty(mujoco.mj_stateSize(m, _STATE))
+        mujoco.mj_getState(m, d, buf, _STATE)
+        return PhysicsState(
+            buf,
+            self.pulls_mm.copy(),
+            self.insertion_mm,
+            self.setpoint_mm.copy(),
+            self.time_offset_s,
+            self.tip_path_mm,
+            np.array([w.number for w in d.warning]),
+        )
+
+    def restore_state(self, state: PhysicsState) -> None:
+        m, d = self.model, self.data
+        mujoco.mj_setState(m, d, state.mj_state, _STATE)
+        self.pulls_mm[:] = state.pulls_mm
+        self.insertion_mm = state.insertion_mm
+        self.setpoint_mm[:] = state.setpoint_mm
+        self.time_offset_s = state.time_offset_s
+        self.tip_path_mm = state.tip_path_mm
+        for w, n in zip(d.warning, state.warnings, strict=True):
+            w.number = int(n)
+        mujoco.mj_forward(m, d)
+
+    # ---------------------------------------------------------------- actuation
+    def set_actuation(self, pulls_mm: np.ndarray, insertion_mm: float) -> None:
+        """Command cable pulls (mm, clipped to [0, cable_max_mm]) and insertion depth (mm, clipped).
+
+        The servos' set-points then slew towards the command at the motors' top speeds during ``step``.
+        """
+        cfg = self.robot_cfg
+        self.pulls_mm[:] = np.clip(pulls_mm, 0.0, cfg.cable_max_mm)
+        self.insertion_mm = float(np.clip(insertion_mm, 0.0, cfg.insertion_max_mm))
+
+    @property
+    def actuation_mm(self) -> np.ndarray:
+        """Commanded actuation: pulls of C1..C4 and insertion depth M, in mm."""
+        return np.concatenate([self.pulls_mm, [self.insertion_mm]])
+
+    def _apply_setpoint(self) -> None:
+        d = self.data
+        sp = self.setpoint_mm
+        d.ctrl[self.cable_actuators] = cable_targets(self.cable_rest_m, sp[:4], self.robot_cfg.cable_slack_mm)
+        d.ctrl[self.insertion_actuator] = sp[4] * 1e-3
+
+    def _slew(self) -> None:
+        err = self.actuation_mm - self.setpoint_mm
+        if err.any():
+            self.setpoint_mm += np.clip(err, -self._max_slew_mm, self._max_slew_mm)
+            self._apply_setpoint()
+
+    # ---------------------------------------------------------------- time
+    @property
+    def time_s(self) -> float:
+        """Anatomy clock: simulated time plus the episode's phase offset."""
+        return self.data.time + self.time_offset_s
+
+    def _apply_loads(self) -> None:
+        d = self.data
+        t = self.time_s
+        d.qfrc_applied[self.wall_dof] = self.wall_k * self.anatomy.wall_displacement_m(t)
+        forces = self.anatomy.link_forces_n(t, d.xpos[self.link_bodies])
+        if forces is not None:
+            d.xfrc_applied[self.link_bodies, :3] = forces
+
+    def step(self, n_substeps: int | None = None) -> bool:
+        """Advance ``n_substeps`` MuJoCo steps (default: one control period). Return False if unstable.
+
+        The tip's trajectory length is accumulated at every substep into ``tip_path_mm``.
+        """
+        m, d = self.model, self.data
+        n = self.sim_cfg.substeps if n_substeps is None else n_substeps
+        before = [d.warning[w].number for w in _DIVERGENCE_WARNINGS]
+        tip = d.site_xpos[self.tip_site]
+        last = tip.copy()
+        path = 0.0
+        for _ in range(n):
+            self._slew()
+            self._apply_loads()
+            mujoco.mj_step(m, d)
+            path += math.dist(tip, last)
+            last[:] = tip
+        self.tip_path_mm += path * 1e3
+        after = [d.warning[w].number for w in _DIVERGENCE_WARNINGS]
+        if after != before:
+            names = [w.name for w, a, b in zip(_DIVERGENCE_WARNINGS, after, before, strict=True) if a != b]
+            self.unstable_reason = f"MuJoCo warning {', '.join(names)} at t={d.time:.3f}s"
+            return False
+        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+            self.unstable_reason = f"non-finite state at t={d.time:.3f}s"
+            return False
+        return True
+
+    @contextlib.contextmanager
+    def contacts_disabled(self) -> Iterator[None]:
+        """Skip collision detection (the paper's probes run without collision checking)."""
+        opt = self.model.opt
+        old = opt.disableflags
+        opt.disableflags = old | mujoco.mjtDisableBit.mjDSBL_CONTACT
+        try:
+            yield
+        finally:
+            opt.disableflags = old
+
+    # ---------------------------------------------------------------- sensing
+    def _sensor(self, name: str) -> np.ndarray:
+        adr, dim = self._sens[name]
+        return self.data.sensordata[adr : adr + dim]
+
+    @property
+    def tip_pos_mm(self) -> np.ndarray:
+        return self._sensor("tip_pos") * 1e3
+
+    @property
+    def tip_vel_mm_s(self) -> np.ndarray:
+        return self._sensor("tip_vel") * 1e3
+
+    @property
+    def contact_force_n(self) -> np.ndarray:
+        """Net contact force exerted on the robot (the sensor reports the robot's force on the rest)."""
+        return -self._sensor("contact")[1:4]
+
+    @property
+    def in_contact(self) -> bool:
+        return self._sensor("contact")[0] > 0
+
+    def link_positions_mm(self) -> np.ndarray:
+        return self.data.xpos[self.link_bodies] * 1e3
+
+    def wall_positions_m(self) -> np.ndarray:
+        """Radial displacement of every wall patch (m, inward positive)."""
+        return self.data.qpos[self.wall_qpos].copy()
+
+
+def bend_angle_deg(physics: EndoscopePhysics) -> float:
+    """Angle between the tip link's axis and the entry axis (+x), in degrees."""
+    xmat = physics.data.xmat[physics.link_bodies[-1]].reshape(3, 3)
+    return math.degrees(math.acos(float(np.clip(xmat[0, 0], -1.0, 1.0))))

@@ -1,0 +1,172 @@
+"""Compliant lumen walls: rings of capsule patches, each on a radial spring-damper slide joint.
+
+A patch is a short capsule lying on the lumen surface along the local centreline tangent. Its slide joint
+points inward (towards the centreline); a spring of stiffness ``k`` holds it at the rest surface and a
+critically damped damper removes ringing. Pushing on a patch moves it outward by ``F / k`` - the wall is
+compliant - and a generalized force ``k * d(t)`` on the joint makes the wall move to ``d(t)`` (peristalsis,
+pulsation) while staying just as compliant around that moving rest position.
+
+Wall stiffness is derived from the tissue: a patch of area ``A`` on a wall layer of thickness ``h`` and
+Young's modulus ``E_t`` is an axial spring ``k = E_t A / h``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from jedp.sim.robot import ROBOT_CONAFFINITY, ROBOT_CONTYPE
+
+WALL_CONTYPE = ROBOT_CONAFFINITY
+WALL_CONAFFINITY = ROBOT_CONTYPE
+
+
+@dataclass(frozen=True)
+class TissueConfig:
+    """Mechanics of the wall tissue."""
+
+    young_modulus: float = 3000.0
+    """Tissue Young's modulus in Pa (the authors' SOFA stomach uses 3000)."""
+    thickness_mm: float = 3.0
+    """Thickness of the compliant wall layer behind each patch."""
+    patch_mass_g: float = 2.0
+    """Moving mass of one patch."""
+    damping_ratio: float = 1.0
+    """Damping ratio of each patch's spring-damper (1 = critical)."""
+    travel_mm: float = 15.0
+    """Largest radial travel of a patch either way (joint limit)."""
+    patch_radius_mm: float = 4.0
+    """Radius of the capsule patches."""
+    friction: float = 0.1
+    """Wall friction coefficient (the SOFA scene uses 0.1)."""
+
+    def __post_init__(self) -> None:
+        for name in ("young_modulus", "thickness_mm", "patch_mass_g", "travel_mm", "patch_radius_mm"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"TissueConfig.{name} must be a positive finite number, got {value!r}")
+        if self.damping_ratio < 0:
+            raise ValueError(f"TissueConfig.damping_ratio must be >= 0, got {self.damping_ratio!r}")
+
+
+@dataclass
+class PatchSet:
+    """What the anatomy needs to know about its wall patches after building them."""
+
+    joint_names: list[str] = field(default_factory=list)
+    arc_mm: list[float] = field(default_factory=list)
+    """Arc length of each patch along its centreline (for travelling waves)."""
+    angle: list[float] = field(default_factory=list)
+    """Angle of each patch around the centreline (0 = outer side / greater curvature)."""
+    group: list[int] = field(default_factory=list)
+    """Which tube the patch belongs to (anatomy-specific)."""
+    stiffness: list[float] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {
+            "arc_mm": np.asarray(self.arc_mm),
+            "angle": np.asarray(self.angle),
+            "group": np.asarray(self.group, dtype=int),
+            "stiffness": np.asarray(self.stiffness),
+        }
+
+
+def add_ring_patches(
+    spec: mujoco.MjSpec,
+    patches: PatchSet,
+    tissue: TissueConfig,
+    *,
+    prefix: str,
+    center_m: np.ndarray,
+    tangent: np.ndarray,
+    outward: np.ndarray,
+    radius_fn,
+    n_around: int,
+    arc_mm: float,
+    spacing_mm: float,
+    group: int = 0,
+    rgba: tuple[float, float, float, float] = (0.85, 0.45, 0.5, 0.55),
+) -> None:
+    """Add one ring of ``n_around`` patches around ``center_m``.
+
+    ``outward`` is the unit normal (perpendicular to ``tangent``) that defines angle 0; ``radius_fn(angle)``
+    gives the lumen radius in mm at that angle.
+    """
+    t = tangent / np.linalg.norm(tangent)
+    n0 = outward - np.dot(outward, t) * t
+    n0 /= np.linalg.norm(n0)
+    b0 = np.cross(t, n0)
+    half_len_m = 0.5 * spacing_mm * 1e-3
+    pr_m = tissue.patch_radius_mm * 1e-3
+    mass = tissue.patch_mass_g * 1e-3
+    for j in range(n_around):
+        ang = 2.0 * math.pi * j / n_around
+        radial = math.cos(ang) * n0 + math.sin(ang) * b0
+        r_mm = float(radius_fn(ang))
+        # The capsule's inner surface sits at the lumen radius.
+        pos = center_m + radial * (r_mm * 1e-3 + pr_m)
+        area_m2 = (2.0 * math.pi * r_mm / n_around) * spacing_mm * 1e-6
+        k = tissue.young_modulus * area_m2 / (tissue.thickness_mm * 1e-3)
+        c = 2.0 * tissue.damping_ratio * math.sqrt(k * mass)
+        name = f"{prefix}_{j}"
+        body = spec.worldbody.add_body(name=name, pos=pos)
+        body.add_joint(
+            name=f"{name}_slide",
+            type=mujoco.mjtJoint.mjJNT_SLIDE,
+            axis=-radial,
+            stiffness=[k, 0.0, 0.0],
+            damping=[c, 0.0, 0.0],
+            range=[-tissue.travel_mm * 1e-3, tissue.travel_mm * 1e-3],
+            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+        )
+        body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            fromto=np.concatenate([-t * half_len_m, t * half_len_m]),
+            size=[pr_m, 0.0, 0.0],
+            mass=mass,
+            friction=[tissue.friction, 0.005, 0.0001],
+            contype=WALL_CONTYPE,
+            conaffinity=WALL_CONAFFINITY,
+            rgba=list(rgba),
+        )
+        patches.joint_names.append(f"{name}_slide")
+        patches.arc_mm.append(arc_mm)
+        patches.angle.append(ang)
+        patches.group.append(group)
+        patches.stiffness.append(k)
+
+
+def add_guide_tube(
+    spec: mujoco.MjSpec,
+    *,
+    name: str,
+    start_m: np.ndarray,
+    end_m: np.ndarray,
+    inner_radius_mm: float,
+    n_around: int = 6,
+    rod_radius_mm: float = 2.0,
+) -> None:
+    """A rigid guide (esophagus overtube, vascular sheath) of static rods around the robot's entry path."""
+    axis = np.asarray(end_m, float) - np.asarray(start_m, float)
+    axis /= np.linalg.norm(axis)
+    helper = np.array([0.0, 0.0, 1.0]) if abs(axis[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    n0 = np.cross(axis, helper)
+    n0 /= np.linalg.norm(n0)
+    b0 = np.cross(axis, n0)
+    off = (inner_radius_mm + rod_radius_mm) * 1e-3
+    for j in range(n_around):
+        ang = 2.0 * math.pi * j / n_around
+        d = off * (math.cos(ang) * n0 + math.sin(ang) * b0)
+        spec.worldbody.add_geom(
+            name=f"{name}_{j}",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            fromto=np.concatenate([start_m + d, end_m + d]),
+            size=[rod_radius_mm * 1e-3, 0.0, 0.0],
+            contype=WALL_CONTYPE,
+            conaffinity=WALL_CONAFFINITY,
+            friction=[0.05, 0.005, 0.0001],
+            rgba=[0.6, 0.6, 0.65, 0.35],
+        )
