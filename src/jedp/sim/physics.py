@@ -233,8 +233,14 @@ class EndoscopePhysics:
             self._slew()
             self._apply_loads()
             mujoco.mj_step(m, d)
+            # After mj_step, site_xpos is still the pre-integration position (MuJoCo computes kinematics
+            # first), so this adds the previous substep's segment.
             path += math.dist(tip, last)
             last[:] = tip
+        # Bring kinematics, contacts and sensors up to the integrated state: observations are current,
+        # and a restored snapshot (which recomputes them) continues exactly like an uninterrupted run.
+        mujoco.mj_forward(m, d)
+        path += math.dist(tip, last)
         self.tip_path_mm += path * 1e3
         after = [d.warning[w].number for w in _DIVERGENCE_WARNINGS]
         if after != before:

@@ -73,13 +73,13 @@ class RobotConfig:
     """Largest tendon displacement (pull) per cable."""
     insertion_max_mm: float = 60.0
     """Largest insertion depth of the carriage."""
-    insertion_kp: float = 200.0
+    insertion_kp: float = 1000.0
     """Insertion servo stiffness (N/m)."""
     insertion_max_force: float = 1.0
     """Largest insertion force (N)."""
     insertion_speed_mm_s: float = 40.0
     """Top speed of the insertion drive."""
-    insertion_damping: float = 4.0
+    insertion_damping: float = 10.0
     """Insertion slide damping (N·s/m): the carriage is driven by a geared motor."""
     friction: float = 0.1
     """Sliding friction coefficient of the robot skin (the SOFA scene uses 0.1)."""

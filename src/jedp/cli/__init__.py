@@ -1,0 +1,1 @@
+"""The ``jedp`` command line."""

@@ -1,0 +1,191 @@
+"""``jedp`` command line: rollout, targets, train, evaluate, reproduce."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def _env_kwargs(args) -> dict:
+    kw = {}
+    for name in ("young_modulus", "peristalsis_scale", "poisson_ratio"):
+        v = getattr(args, name, None)
+        if v is not None:
+            kw[name] = v
+    if getattr(args, "target_list", None):
+        kw["target_list"] = args.target_list
+    return kw
+
+
+def _add_env_args(p: argparse.ArgumentParser, target_default: str | None = None) -> None:
+    p.add_argument("--env", default="JEDP/Stomach-v0", help="registered env id (JEDP/Stomach-v0, JEDP/Vessel-v0)")
+    p.add_argument("--young-modulus", type=float, default=None, help="robot Young's modulus in Pa (default 15000)")
+    p.add_argument("--poisson-ratio", type=float, default=None, help="robot Poisson ratio (default 0.3)")
+    p.add_argument("--peristalsis-scale", type=float, default=None, help="anatomy motion scale (2 = doubled)")
+    p.add_argument("--target-list", default=target_default, choices=["A", "B"], help="target list")
+
+
+def cmd_rollout(args) -> int:
+    import gymnasium as gym
+
+    import jedp  # noqa: F401
+    from jedp.evaluate.metrics import summarize
+    from jedp.evaluate.rollout import jacobian_controller, random_policy, run_episode
+    from jedp.report.figures import plot_rollout
+
+    env = gym.make(args.env, **_env_kwargs(args))
+    policy = random_policy(env, args.seed) if args.policy == "random" else jacobian_controller(env)
+    episodes, paths = [], []
+    n_targets = len(env.unwrapped.target_positions_mm)
+    for k in range(args.episodes):
+        ep, _, tips = run_episode(env, policy, target_index=k % n_targets, seed=args.seed if k == 0 else None,
+                                  record_tip=True)  # fmt: skip
+        episodes.append(ep)
+        paths.append(tips)
+        print(f"episode {k}: target {ep.target_index} {'reached' if ep.success else 'missed'} "
+              f"error {ep.final_error_mm:.2f} mm, {ep.steps} steps, path {ep.path_mm:.1f} mm")  # fmt: skip
+    m = summarize(episodes)
+    print(f"\n{args.policy} policy in {args.env}: SR {m['SR']:.0f} %  AE {m['AE']:.2f} mm  NS {m['NS']:.1f}  "
+          f"TL {m['TL']:.1f} mm  ({m['episodes']} episodes)")  # fmt: skip
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    picture = plot_rollout(env.unwrapped, paths, episodes, out / "rollout.png", title=f"{args.policy} policy, {args.env}")
+    (out / "rollout.json").write_text(json.dumps({"metrics": m, "episodes": [e.to_dict() for e in episodes]}, indent=1))
+    print(f"wrote {picture} and {out / 'rollout.json'}")
+    env.close()
+    return 0
+
+
+def cmd_targets(args) -> int:
+    import jedp  # noqa: F401
+    from jedp.envs.targets import generate_target_lists, write_target_lists
+
+    anatomies = ["stomach", "vessel"] if args.anatomy == "all" else [args.anatomy]
+    for anatomy in anatomies:
+        print(f"generating targets for {anatomy} (seed {args.seed})")
+        lists = generate_target_lists(anatomy, seed=args.seed, progress=True)
+        path = write_target_lists(anatomy, lists, Path(args.out) / f"{anatomy}.json" if args.out else None)
+        print(f"wrote {path}")
+    return 0
+
+
+def cmd_train(args) -> int:
+    from jedp.train import TrainConfig, train
+
+    if args.resume:
+        run = train(TrainConfig(), resume=args.resume, progress_bar=not args.no_progress)
+    else:
+        kw = {"n_envs": args.n_envs} if args.n_envs else {}
+        cfg = TrainConfig(
+            method=args.method,
+            env_id=args.env,
+            steps=args.steps,
+            seed=args.seed,
+            out=args.out,
+            hyperparams=args.hyperparams,
+            checkpoint_every=args.checkpoint_every,
+            env_kwargs=_env_kwargs(args),
+            jacobian={"delta": args.delta, "ridge": args.ridge, "mode": args.jacobian_mode, "features": args.features},
+            finetune_from=args.finetune,
+            **kw,
+        )
+        run = train(cfg, progress_bar=not args.no_progress)
+    print(f"run folder: {run}")
+    conv = json.loads((run / "convergence.json").read_text())["episode_reward"]
+    summary = json.loads((run / "summary.json").read_text())
+    print(f"steps {summary['num_timesteps']}, {summary['steps_per_s_this_session']} steps/s, "
+          f"converged (episode reward) at step {conv['converged_at_step']}")  # fmt: skip
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from jedp.evaluate.evaluate import evaluate_run, print_report
+
+    result = evaluate_run(
+        args.run_dir,
+        env_id=args.env,
+        target_list=args.target_list or "B",
+        total_steps=args.steps,
+        young_modulus=args.young_modulus,
+        peristalsis_scale=args.peristalsis_scale,
+        seed=args.seed,
+        out=args.out,
+    )
+    print_report(result)
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    from jedp.report.reproduce import reproduce
+
+    reproduce(budget=args.budget, seeds=args.seeds, out=Path(args.out))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="jedp", description="JEDP-RL for deformable endoscopes (MuJoCo + SB3)")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("rollout", help="run episodes with a baseline policy, print metrics, write a picture")
+    _add_env_args(r, target_default="A")
+    r.add_argument("--policy", choices=["jacobian", "random"], default="jacobian",
+                   help="jacobian: resolved-rate control from the estimated Jacobian; random: uniform actions")
+    r.add_argument("--episodes", type=int, default=4)
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--out", default="reports/rollout")
+    r.set_defaults(fn=cmd_rollout)
+
+    t = sub.add_parser("targets", help="regenerate targetlist_A / targetlist_B by driving the simulator")
+    t.add_argument("--anatomy", choices=["stomach", "vessel", "all"], default="all")
+    t.add_argument("--seed", type=int, default=20250101)
+    t.add_argument("--out", default=None, help="folder (default: the package's data/targets)")
+    t.set_defaults(fn=cmd_targets)
+
+    tr = sub.add_parser("train", help="train PPO-RL (--method ppo) or JEDP-RL (--method jedp)")
+    _add_env_args(tr)
+    tr.add_argument("--method", choices=["ppo", "jedp"], default="jedp")
+    tr.add_argument("--steps", type=int, default=100_000)
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: CPU count)")
+    tr.add_argument("--out", default="runs")
+    tr.add_argument("--hyperparams", default=None, help="rl-zoo3-style YAML (default: jedp/data/ppo.yml)")
+    tr.add_argument("--checkpoint-every", type=int, default=20_000)
+    tr.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue an interrupted run")
+    tr.add_argument("--finetune", default=None, metavar="RUN_DIR", help="start from a trained run's final model")
+    tr.add_argument("--delta", type=float, default=0.05, help="exploratory move size (JEDP)")
+    tr.add_argument("--ridge", type=float, default=0.01, help="ridge lambda (JEDP)")
+    tr.add_argument("--jacobian-mode", choices=["physical", "snapshot"], default="physical")
+    tr.add_argument("--features", choices=["all", "tip"], default="all")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tr.set_defaults(fn=cmd_train)
+
+    e = sub.add_parser("evaluate", help="evaluate a trained run over a 10,000-step acquisition sequence")
+    e.add_argument("run_dir")
+    _add_env_args(e)
+    e.set_defaults(env=None)
+    e.add_argument("--steps", type=int, default=10_000)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--out", default=None, help="JSON path (default: RUN_DIR/eval/...)")
+    e.set_defaults(fn=cmd_evaluate)
+
+    rp = sub.add_parser("reproduce", help="run the whole study and write a report folder")
+    rp.add_argument("--budget", choices=["smoke", "quick", "paper"], default="quick")
+    rp.add_argument("--seeds", type=int, default=1)
+    rp.add_argument("--out", default="reports/study")
+    rp.set_defaults(fn=cmd_reproduce)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.fn(args) or 0)
+    except (ValueError, FileNotFoundError, KeyError) as exc:
+        print(f"jedp {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

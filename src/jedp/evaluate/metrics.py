@@ -1,0 +1,76 @@
+"""The study's metrics, computed from per-episode records.
+
+| metric | definition                                                                        |
+|--------|-----------------------------------------------------------------------------------|
+| SR     | success rate: fraction of episodes whose tip came within 3 mm of the target (%)    |
+| AE     | average error: mean final tip-to-target distance over all episodes (mm)            |
+| NS     | navigation steps: mean number of RL steps of the successful episodes               |
+| TL     | trajectory length: mean tip path length of the successful episodes (mm), probes    |
+|        | included; ``TL_probe`` is the probes' share                                         |
+
+NS and TL are over successful episodes because they measure the cost of reaching a target (a failed
+episode always runs to the time limit); ``NS_all`` and ``TL_all`` over all episodes are reported too.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Episode:
+    target_index: int
+    success: bool
+    final_error_mm: float
+    steps: int
+    path_mm: float
+    probe_path_mm: float = 0.0
+    branch: str | None = None
+    unstable: bool = False
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _mean(values: Sequence[float]) -> float:
+    return float(np.mean(values)) if len(values) else float("nan")
+
+
+def summarize(episodes: Iterable[Episode]) -> dict[str, float]:
+    eps = list(episodes)
+    ok = [e for e in eps if e.success]
+    out = {
+        "episodes": len(eps),
+        "SR": 100.0 * _mean([float(e.success) for e in eps]) if eps else float("nan"),
+        "AE": _mean([e.final_error_mm for e in eps]),
+        "NS": _mean([e.steps for e in ok]),
+        "TL": _mean([e.path_mm for e in ok]),
+        "TL_probe": _mean([e.probe_path_mm for e in ok]),
+        "NS_all": _mean([e.steps for e in eps]),
+        "TL_all": _mean([e.path_mm for e in eps]),
+        "unstable": int(sum(e.unstable for e in eps)),
+    }
+    return out
+
+
+def per_target(episodes: Iterable[Episode]) -> dict[int, dict[str, float]]:
+    eps = list(episodes)
+    return {k: summarize([e for e in eps if e.target_index == k]) for k in sorted({e.target_index for e in eps})}
+
+
+def per_branch(episodes: Iterable[Episode]) -> dict[str, dict[str, float]]:
+    """SR etc. per vessel branch, plus the upper:lower success-rate ratio."""
+    eps = [e for e in episodes if e.branch is not None]
+    out: dict[str, dict[str, float]] = {b: summarize([e for e in eps if e.branch == b]) for b in ("upper", "lower")}
+    up, lo = out["upper"]["SR"], out["lower"]["SR"]
+    out["ratio"] = {"upper_to_lower_SR": (up / lo) if lo and lo > 0 else float("inf") if up > 0 else float("nan")}
+    return out
+
+
+def path_length(points_mm: np.ndarray) -> float:
+    """Length of a polyline (n x 3, mm)."""
+    p = np.asarray(points_mm, float)
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum()) if len(p) > 1 else 0.0

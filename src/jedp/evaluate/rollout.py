@@ -1,0 +1,106 @@
+"""Run a policy through episodes: single episodes, or the paper's 10,000-step acquisition sequence."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+
+from jedp.evaluate.metrics import Episode
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass
+class SequenceResult:
+    episodes: list[Episode]
+    steps_run: int
+    incomplete_steps: int
+    """Steps of the last episode cut off by the step budget (not counted in the metrics)."""
+    tip_paths: list[np.ndarray] = field(default_factory=list)
+
+
+def run_episode(env: gym.Env, policy: Policy, *, target_index: int | None = None, seed: int | None = None,
+                max_steps: int | None = None, record_tip: bool = False):  # fmt: skip
+    """Run one episode; return (Episode or None if cut by ``max_steps``, steps, tip path array)."""
+    options = {} if target_index is None else {"target_index": target_index}
+    obs, info = env.reset(seed=seed, options=options)
+    base = env.unwrapped
+    tips = [base.physics.tip_pos_mm.copy()] if record_tip else []
+    steps = 0
+    while True:
+        if max_steps is not None and steps >= max_steps:
+            return None, steps, np.array(tips)
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        steps += 1
+        if record_tip:
+            tips.append(base.physics.tip_pos_mm.copy())
+        if terminated or truncated:
+            break
+    ep = Episode(
+        target_index=int(info["target_index"]),
+        success=bool(info["is_success"]),
+        final_error_mm=float(info["distance_mm"]),
+        steps=steps,
+        path_mm=float(info["path_length_mm"]),
+        probe_path_mm=float(info.get("probe_path_mm", 0.0)),
+        branch=info.get("branch"),
+        unstable=bool(info.get("sim_unstable", False)),
+    )
+    return ep, steps, np.array(tips)
+
+
+def run_sequence(env: gym.Env, policy: Policy, *, total_steps: int = 10_000, seed: int = 0,
+                 n_targets: int | None = None, record_tips: int = 0, progress=None) -> SequenceResult:  # fmt: skip
+    """Episodes back to back, targets cycled 0, 1, ..., n-1, 0, ... until ``total_steps`` RL steps ran."""
+    n = n_targets or len(env.unwrapped.target_positions_mm)
+    episodes: list[Episode] = []
+    paths: list[np.ndarray] = []
+    used = 0
+    k = 0
+    while used < total_steps:
+        ep, steps, tips = run_episode(env, policy, target_index=k % n, seed=seed + k if k == 0 else None,
+                                      max_steps=total_steps - used, record_tip=k < record_tips)  # fmt: skip
+        used += steps
+        if progress is not None:
+            progress(steps)
+        if ep is None:
+            return SequenceResult(episodes, used, steps, paths)
+        episodes.append(ep)
+        if k < record_tips:
+            paths.append(tips)
+        k += 1
+    return SequenceResult(episodes, used, 0, paths)
+
+
+def random_policy(env: gym.Env, seed: int = 0) -> Policy:
+    space = env.action_space
+    space.seed(seed)
+    return lambda obs: space.sample()
+
+
+def jacobian_controller(env: gym.Env, gain: float = 0.8) -> Policy:
+    """A classical resolved-rate baseline: ``a = gain * pinv(J_tip^T) (target - tip)`` from a snapshot J.
+
+    J is estimated with the same exploratory moves as JEDP-RL (snapshot mode, tip features), so this
+    is what the Jacobian alone buys without learning.
+    """
+    from jedp.jacobian import JacobianExploration
+
+    probe = JacobianExploration(env, mode="snapshot", features="tip")
+    base = env.unwrapped
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        d_obs, _, ok = probe.probe_observation_changes(base.observation())
+        if not ok:
+            return np.zeros(5, np.float32)
+        from jedp.jacobian import estimate_jacobian
+
+        jac = estimate_jacobian(probe.d_actions, d_obs, 0.0)  # 5 x 3: do = J^T da
+        err = base.target_mm - base.physics.tip_pos_mm
+        da = np.linalg.pinv(jac.T, rcond=1e-3) @ err
+        return np.clip(gain * da, -0.4, 0.4).astype(np.float32)
+
+    return act

@@ -1,0 +1,167 @@
+"""``JacobianExploration``: probe the robot before every decision and append vec(J) to the observation.
+
+At every decision point (after ``reset`` and after each ``step``) the wrapper makes one small exploratory
+move per action DOF, ``dA = delta I`` (5 moves: C1..C4, M), records the observation change of each,
+estimates ``J`` with :func:`jedp.jacobian.estimator.estimate_jacobian`, and returns ``[o_t, vec(J)]``.
+
+Modes
+-----
+``physical`` (default, the paper's method; what a real endoscope can do)
+    The probes are executed on the robot one after another, each lasting the env's ``probe_period_s``,
+    with collision detection off during them (the paper skips collision checking for its small moves).
+    ``dO_i`` is the change caused by probe ``i`` from where probe ``i-1`` left the robot. Afterwards one
+    return move of the same duration undoes the cumulative command (``-delta`` on every DOF), so the
+    commanded actuation is exactly what the policy set; the body itself ends where the dynamics take it.
+    Simulated time runs during probes (the anatomy keeps moving) and their tip motion counts into the
+    episode's trajectory length, and apart into ``info["probe_path_mm"]``.
+``snapshot`` (an oracle and ablation: a real robot cannot rewind time)
+    Each probe starts from a saved physics state that is restored after it, and the state (time
+    included) is restored at the end: the rollout is exactly the plain env's with J added.
+
+Features
+--------
+``all`` (paper): J over the full 15-D observation -> 5 x 15 = 75 values (90-D augmented observation).
+``tip``: J of the tip position only -> 5 x 3 = 15 values (30-D observation).
+
+During a contact-free probe no contact is computed, so the probe observation's contact entries are held
+at their pre-probe values (they would otherwise read zero and fake a large dO).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from jedp.jacobian.estimator import DEFAULT_DELTA, DEFAULT_RIDGE, estimate_jacobian
+
+FEATURES = {"all": slice(0, 15), "tip": slice(0, 3)}
+MODES = ("physical", "snapshot")
+CONTACT_SLICE = slice(11, 15)
+J_LIMIT = 1e6
+
+
+class JacobianExploration(gym.Wrapper):
+    """Augment observations with the locally estimated deformation Jacobian (JEDP-RL phase 1)."""
+
+    def __init__(
+        self,
+        env: gym.Env,
+        delta: float = DEFAULT_DELTA,
+        ridge: float = DEFAULT_RIDGE,
+        mode: str = "physical",
+        features: str = "all",
+        probe_contacts: bool = False,
+    ) -> None:
+        super().__init__(env)
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        if features not in FEATURES:
+            raise ValueError(f"features must be one of {tuple(FEATURES)}, got {features!r}")
+        if not (np.isfinite(delta) and 0 < delta <= 0.4):
+            raise ValueError(f"delta must lie in (0, 0.4] (the action box), got {delta!r}")
+        base = env.observation_space
+        if not isinstance(base, spaces.Box) or base.shape != (15,):
+            raise ValueError(f"JacobianExploration expects the 15-D endoscope observation, got {base}")
+        self.delta = float(delta)
+        self.ridge = float(ridge)
+        self.mode = mode
+        self.features = features
+        self.probe_contacts = probe_contacts
+        self._feat = FEATURES[features]
+        self.d_a = env.action_space.shape[0]
+        self.d_f = self._feat.stop - self._feat.start
+        self.d_actions = self.delta * np.eye(self.d_a)
+        n_j = self.d_a * self.d_f
+        self.observation_space = spaces.Box(
+            np.concatenate([base.low, np.full(n_j, -J_LIMIT, np.float32)]),
+            np.concatenate([base.high, np.full(n_j, J_LIMIT, np.float32)]),
+            dtype=np.float32,
+        )
+        self.last_jacobian = np.zeros((self.d_a, self.d_f), np.float32)
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        aug, ok = self._augment(obs)
+        info = dict(info)
+        info["probe_path_mm"] = self.env.unwrapped.probe_path_mm
+        return aug, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if info.get("sim_unstable"):
+            return self._pack(obs, np.zeros_like(self.last_jacobian)), reward, terminated, truncated, info
+        aug, ok = self._augment(obs)
+        info = dict(info)
+        base = self.env.unwrapped
+        info["probe_path_mm"] = base.probe_path_mm
+        info["path_length_mm"] = base.physics.tip_path_mm
+        if not ok:
+            info["sim_unstable"] = True
+            info["unstable_reason"] = base.physics.unstable_reason
+            truncated = True
+        return aug, reward, terminated, truncated, info
+
+    # ------------------------------------------------------------------ probes
+    def probe_observation_changes(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Run the probes from observation ``obs``; return (dO (n x d_f), observation after, stable)."""
+        base = self.env.unwrapped
+        n = self.d_a
+        d_obs = np.zeros((n, self.d_f))
+        ok = True
+        if self.mode == "snapshot":
+            snap = base.save_state()
+            ref = obs.astype(np.float64)
+            for i in range(n):
+                o, ok = base.probe(self.d_actions[:, i], contacts=self.probe_contacts)
+                d_obs[i] = self._hold_contact(o, ref)[self._feat] - ref[self._feat]
+                base.restore_state(snap)
+                if not ok:
+                    break
+            return d_obs, obs, ok
+        prev = obs.astype(np.float64)
+        for i in range(n):
+            o, ok = base.probe(self.d_actions[:, i], contacts=self.probe_contacts)
+            if not ok:
+                return d_obs, prev.astype(np.float32), False
+            o = self._hold_contact(o, prev)
+            d_obs[i] = o[self._feat] - prev[self._feat]
+            prev = o
+        after, ok = base.probe(-self.d_actions.sum(axis=1), contacts=self.probe_contacts)
+        return d_obs, after, ok
+
+    def _hold_contact(self, o: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        o = o.astype(np.float64)
+        if not self.probe_contacts:
+            o[CONTACT_SLICE] = ref[CONTACT_SLICE]
+        return o
+
+    def _augment(self, obs: np.ndarray) -> tuple[np.ndarray, bool]:
+        d_obs, current, ok = self.probe_observation_changes(obs)
+        if ok:
+            jac = estimate_jacobian(self.d_actions, d_obs, self.ridge)
+            self.last_jacobian = np.clip(jac, -J_LIMIT, J_LIMIT).astype(np.float32)
+        else:
+            self.last_jacobian = np.zeros((self.d_a, self.d_f), np.float32)
+        return self._pack(current, self.last_jacobian), ok
+
+    def _pack(self, obs: np.ndarray, jac: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.asarray(obs, np.float32), jac.reshape(-1)]).astype(np.float32)
+
+
+def augmented_dim(features: str = "all", d_a: int = 5, d_o: int = 15) -> int:
+    """Size of the augmented observation: ``d_o + d_a * d_f``."""
+    sl = FEATURES[features]
+    return d_o + d_a * (sl.stop - sl.start)
+
+
+def describe(env: gym.Env) -> dict[str, Any]:
+    """The wrapper settings found in an env stack (empty when it is not wrapped)."""
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, JacobianExploration):
+            return {"delta": env.delta, "ridge": env.ridge, "mode": env.mode, "features": env.features}
+        env = env.env
+    return {}

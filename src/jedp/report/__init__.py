@@ -1,0 +1,1 @@
+"""Reporting: figures, tables, the study report."""
