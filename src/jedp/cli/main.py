@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -75,13 +76,13 @@ def cmd_train(args) -> int:
     from jedp.train import TrainConfig, train
 
     if args.resume:
-        run = train(TrainConfig(), resume=args.resume, progress_bar=not args.no_progress)
+        run = train(TrainConfig(), resume=args.resume, progress_bar=not args.no_progress, total_steps=args.steps)
     else:
         kw = {"n_envs": args.n_envs} if args.n_envs else {}
         cfg = TrainConfig(
             method=args.method,
             env_id=args.env,
-            steps=args.steps,
+            steps=args.steps or 100_000,
             seed=args.seed,
             out=args.out,
             hyperparams=args.hyperparams,
@@ -146,7 +147,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr = sub.add_parser("train", help="train PPO-RL (--method ppo) or JEDP-RL (--method jedp)")
     _add_env_args(tr)
     tr.add_argument("--method", choices=["ppo", "jedp"], default="jedp")
-    tr.add_argument("--steps", type=int, default=100_000)
+    tr.add_argument("--steps", type=int, default=None, help="total env steps (default 100000; with --resume: "
+                    "the run's own total unless given)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: CPU count)")
     tr.add_argument("--out", default="runs")
@@ -183,6 +185,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.fn(args) or 0)
     except (ValueError, FileNotFoundError, KeyError) as exc:
+        if os.environ.get("JEDP_DEBUG"):
+            raise
         print(f"jedp {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -149,8 +149,18 @@ def load_run_config(run_dir: str | Path) -> TrainConfig:
     return TrainConfig(**{k: v for k, v in raw["train"].items() if k in names})
 
 
-def train(cfg: TrainConfig, *, resume: str | Path | None = None, progress_bar: bool = True, argv=None) -> Path:
-    """Train (or resume) a run; return its folder."""
+def train(
+    cfg: TrainConfig,
+    *,
+    resume: str | Path | None = None,
+    progress_bar: bool = True,
+    argv: list[str] | None = None,
+    total_steps: int | None = None,
+) -> Path:
+    """Train a new run from ``cfg``, or continue ``resume`` (optionally to a new ``total_steps``).
+
+    Returns the run folder.
+    """
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList
@@ -162,9 +172,16 @@ def train(cfg: TrainConfig, *, resume: str | Path | None = None, progress_bar: b
     torch.set_num_threads(max(1, os.cpu_count() or 1))
     if resume is not None:
         run_dir = Path(resume)
+        if not (run_dir / "config.yaml").exists():
+            raise FileNotFoundError(f"{run_dir} is not a run folder (no config.yaml)")
         cfg = load_run_config(run_dir)
-        if (run_dir / "model.zip").exists() and (run_dir / "summary.json").exists():
-            print(f"run {run_dir} is already complete")
+        done = json.loads((run_dir / "summary.json").read_text())["num_timesteps"] if (
+            run_dir / "summary.json").exists() else None  # fmt: skip
+        if total_steps is not None and total_steps != cfg.steps:
+            cfg = dataclasses.replace(cfg, steps=int(total_steps))
+            _update_config_steps(run_dir, cfg.steps)
+        if done is not None and done >= cfg.steps:
+            print(f"run {run_dir} is already complete ({done} steps)")
             return run_dir
     else:
         run_dir = Path(cfg.out) / _run_name(cfg)
@@ -242,6 +259,15 @@ def train(cfg: TrainConfig, *, resume: str | Path | None = None, progress_bar: b
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1))
     venv.close()
     return run_dir
+
+
+def _update_config_steps(run_dir: Path, steps: int) -> None:
+    path = run_dir / "config.yaml"
+    raw = yaml.safe_load(path.read_text())
+    raw["train"]["steps"] = steps
+    tmp = path.with_suffix(".yaml.tmp")
+    tmp.write_text(yaml.safe_dump(raw, sort_keys=False))
+    os.replace(tmp, path)
 
 
 def _save_final(model, run_dir: Path) -> None:
