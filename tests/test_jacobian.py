@@ -151,7 +151,7 @@ def test_contacts_excluded_during_probes_and_restored(stomach_factory, monkeypat
 
 
 def test_probe_contact_entries_held(stomach_factory):
-    env = JacobianExploration(stomach_factory(peristalsis_scale=0.0), mode="snapshot")
+    env = JacobianExploration(stomach_factory(peristalsis_scale=0.0), mode="snapshot", probe_contacts=False)
     env.reset(seed=0)
     # Bend hard towards a wall and insert until in contact.
     for _ in range(60):
@@ -170,3 +170,39 @@ def test_wrapper_rejects_bad_settings(stomach_factory):
         JacobianExploration(stomach_factory(), features="everything")
     with pytest.raises(ValueError, match="delta"):
         JacobianExploration(stomach_factory(), delta=0.0)
+
+
+def test_auto_keeps_collisions_on_when_already_touching(stomach_factory, monkeypatch):
+    import mujoco
+
+    env = JacobianExploration(stomach_factory(peristalsis_scale=0.0))
+    env.reset(seed=0)
+    for _ in range(80):
+        obs, *_ = env.step(np.array([0, 0.4, 0, 0, 0.4], np.float32))
+        if obs[14] > 0:
+            break
+    assert obs[14] == 1.0
+    base = env.unwrapped
+    seen = []
+    original = base.physics.step
+
+    def spy(n=None):
+        seen.append(bool(base.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT))
+        return original(n)
+
+    monkeypatch.setattr(base.physics, "step", spy)
+    obs, *_ = env.step(np.zeros(5, np.float32))
+    if obs[14] > 0:  # still touching after the RL step: probes keep collision detection on
+        assert seen == [False] * 7
+
+
+def test_vessel_probes_stay_stable():
+    env = JacobianExploration(gym.make("JEDP/Vessel-v0"))
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(150):
+        obs, _, term, trunc, info = env.step(rng.uniform(-0.4, 0.4, 5).astype(np.float32))
+        assert not info["sim_unstable"], info.get("unstable_reason")
+        assert info["probe_path_mm"] < 500
+        if term or trunc:
+            env.reset()

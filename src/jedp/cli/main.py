@@ -11,7 +11,7 @@ from pathlib import Path
 
 def _env_kwargs(args) -> dict:
     kw = {}
-    for name in ("young_modulus", "peristalsis_scale", "poisson_ratio"):
+    for name in ("young_modulus", "peristalsis_scale", "poisson_ratio", "tissue_young_modulus"):
         v = getattr(args, name, None)
         if v is not None:
             kw[name] = v
@@ -25,6 +25,8 @@ def _add_env_args(p: argparse.ArgumentParser, target_default: str | None = None)
     p.add_argument("--young-modulus", type=float, default=None, help="robot Young's modulus in Pa (default 15000)")
     p.add_argument("--poisson-ratio", type=float, default=None, help="robot Poisson ratio (default 0.3)")
     p.add_argument("--peristalsis-scale", type=float, default=None, help="anatomy motion scale (2 = doubled)")
+    p.add_argument("--tissue-young-modulus", type=float, default=None,
+                   help="anatomy wall Young's modulus in Pa (stomach default 3000, vessel 6000)")
     p.add_argument("--target-list", default=target_default, choices=["A", "B"], help="target list")
 
 
@@ -111,6 +113,7 @@ def cmd_evaluate(args) -> int:
         total_steps=args.steps,
         young_modulus=args.young_modulus,
         peristalsis_scale=args.peristalsis_scale,
+        tissue_young_modulus=args.tissue_young_modulus,
         seed=args.seed,
         out=args.out,
     )
@@ -121,7 +124,7 @@ def cmd_evaluate(args) -> int:
 def cmd_reproduce(args) -> int:
     from jedp.report.reproduce import reproduce
 
-    reproduce(budget=args.budget, seeds=args.seeds, out=Path(args.out))
+    reproduce(budget=args.budget, seeds=args.seeds, out=Path(args.out), argv=["jedp", *sys.argv[1:]])
     return 0
 
 

@@ -7,8 +7,13 @@ estimates ``J`` with :func:`jedp.jacobian.estimator.estimate_jacobian`, and retu
 Modes
 -----
 ``physical`` (default, the paper's method; what a real endoscope can do)
-    The probes are executed on the robot one after another, each lasting the env's ``probe_period_s``,
-    with collision detection off during them (the paper skips collision checking for its small moves).
+    The probes are executed on the robot one after another, each lasting the env's ``probe_period_s``.
+    Collision detection (``probe_contacts``): the paper skips it during probes, arguing that a small move
+    rarely collides. The default ``"auto"`` does exactly that when the robot is free of contact at the
+    start of the probes, and keeps collisions on when it already touches the anatomy: switching off a
+    wall that holds a pre-stressed body releases its stored bending within the probes, and the body
+    then sits inside the wall when contacts return (in the tight vessel this blew the simulation up).
+    ``False`` always skips collisions (the paper's literal rule), ``True`` never does.
     ``dO_i`` is the change caused by probe ``i`` from where probe ``i-1`` left the robot. Afterwards one
     return move of the same duration undoes the cumulative command (``-delta`` on every DOF), so the
     commanded actuation is exactly what the policy set; the body itself ends where the dynamics take it.
@@ -23,8 +28,8 @@ Features
 ``all`` (paper): J over the full 15-D observation -> 5 x 15 = 75 values (90-D augmented observation).
 ``tip``: J of the tip position only -> 5 x 3 = 15 values (30-D observation).
 
-During a contact-free probe no contact is computed, so the probe observation's contact entries are held
-at their pre-probe values (they would otherwise read zero and fake a large dO).
+During a collision-free probe no contact is computed, so the probe observation's contact entries are
+held at their pre-probe values (they would otherwise read zero and fake a large dO).
 """
 
 from __future__ import annotations
@@ -53,13 +58,15 @@ class JacobianExploration(gym.Wrapper):
         ridge: float = DEFAULT_RIDGE,
         mode: str = "physical",
         features: str = "all",
-        probe_contacts: bool = False,
+        probe_contacts: bool | str = "auto",
     ) -> None:
         super().__init__(env)
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         if features not in FEATURES:
             raise ValueError(f"features must be one of {tuple(FEATURES)}, got {features!r}")
+        if probe_contacts not in (True, False, "auto"):
+            raise ValueError(f"probe_contacts must be True, False or 'auto', got {probe_contacts!r}")
         if not (np.isfinite(delta) and 0 < delta <= 0.4):
             raise ValueError(f"delta must lie in (0, 0.4] (the action box), got {delta!r}")
         base = env.observation_space
@@ -81,6 +88,7 @@ class JacobianExploration(gym.Wrapper):
             dtype=np.float32,
         )
         self.last_jacobian = np.zeros((self.d_a, self.d_f), np.float32)
+        self._contacts_now = False
 
     # ------------------------------------------------------------------ gym API
     def reset(self, **kwargs):
@@ -112,11 +120,15 @@ class JacobianExploration(gym.Wrapper):
         n = self.d_a
         d_obs = np.zeros((n, self.d_f))
         ok = True
+        contacts = self.probe_contacts
+        if contacts == "auto":
+            contacts = bool(base.physics.in_contact)
+        self._contacts_now = contacts
         if self.mode == "snapshot":
             snap = base.save_state()
             ref = obs.astype(np.float64)
             for i in range(n):
-                o, ok = base.probe(self.d_actions[:, i], contacts=self.probe_contacts)
+                o, ok = base.probe(self.d_actions[:, i], contacts=contacts)
                 d_obs[i] = self._hold_contact(o, ref)[self._feat] - ref[self._feat]
                 base.restore_state(snap)
                 if not ok:
@@ -124,18 +136,18 @@ class JacobianExploration(gym.Wrapper):
             return d_obs, obs, ok
         prev = obs.astype(np.float64)
         for i in range(n):
-            o, ok = base.probe(self.d_actions[:, i], contacts=self.probe_contacts)
+            o, ok = base.probe(self.d_actions[:, i], contacts=contacts)
             if not ok:
                 return d_obs, prev.astype(np.float32), False
             o = self._hold_contact(o, prev)
             d_obs[i] = o[self._feat] - prev[self._feat]
             prev = o
-        after, ok = base.probe(-self.d_actions.sum(axis=1), contacts=self.probe_contacts)
+        after, ok = base.probe(-self.d_actions.sum(axis=1), contacts=contacts)
         return d_obs, after, ok
 
     def _hold_contact(self, o: np.ndarray, ref: np.ndarray) -> np.ndarray:
         o = o.astype(np.float64)
-        if not self.probe_contacts:
+        if not self._contacts_now:
             o[CONTACT_SLICE] = ref[CONTACT_SLICE]
         return o
 

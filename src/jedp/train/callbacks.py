@@ -142,3 +142,15 @@ class Checkpoint(BaseCallback):
             save_checkpoint(self.model, self.run_dir, episodes=self.episode_log.episode)
             self._last = self.num_timesteps
         return True
+
+
+class StepHook(BaseCallback):
+    """Report progress (environment steps) to an outside progress display."""
+
+    def __init__(self, fn) -> None:
+        super().__init__()
+        self.fn = fn
+
+    def _on_step(self) -> bool:
+        self.fn(self.training_env.num_envs)
+        return True

@@ -156,6 +156,8 @@ def train(
     progress_bar: bool = True,
     argv: list[str] | None = None,
     total_steps: int | None = None,
+    on_start=None,
+    on_step=None,
 ) -> Path:
     """Train a new run from ``cfg``, or continue ``resume`` (optionally to a new ``total_steps``).
 
@@ -166,7 +168,14 @@ def train(
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from jedp.train.callbacks import Checkpoint, EpisodeLog, latest_checkpoint, save_checkpoint, truncate_episodes
+    from jedp.train.callbacks import (
+        Checkpoint,
+        EpisodeLog,
+        StepHook,
+        latest_checkpoint,
+        save_checkpoint,
+        truncate_episodes,
+    )
     from jedp.train.hyperparams import load_hyperparams
 
     torch.set_num_threads(max(1, os.cpu_count() or 1))
@@ -185,12 +194,17 @@ def train(
             return run_dir
     else:
         run_dir = Path(cfg.out) / _run_name(cfg)
-        run_dir.mkdir(parents=True, exist_ok=False)
+        while run_dir.exists():  # two runs started within the same second
+            time.sleep(1.0)
+            run_dir = Path(cfg.out) / _run_name(cfg)
+        run_dir.mkdir(parents=True)
     hp = load_hyperparams(cfg.env_id, cfg.hyperparams)
     if resume is None:
         resolved = {"train": _jsonable(dataclasses.asdict(cfg)), "hyperparams": _jsonable(hp), "versions": _versions()}
         (run_dir / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
         (run_dir / "command.txt").write_text(shlex.join(argv or sys.argv) + "\n")
+    if on_start is not None:
+        on_start(run_dir)
 
     venv = make_vec_env(cfg)
     ckpt = latest_checkpoint(run_dir) if resume is not None else None
@@ -201,6 +215,8 @@ def train(
         venv = VecNormalize.load(str(path / "vecnormalize.pkl"), venv) if (path / "vecnormalize.pkl").exists() else venv
         model = PPO.load(path / "model.zip", env=venv, device="cpu", tensorboard_log=str(run_dir / "tb"))
         start_episode = truncate_episodes(episodes_csv, meta["num_timesteps"])
+        if on_step is not None:
+            on_step(int(model.num_timesteps))
         print(f"resuming {run_dir} from step {model.num_timesteps} ({start_episode} episodes kept)")
     elif cfg.finetune_from:
         src = Path(cfg.finetune_from)
@@ -229,7 +245,8 @@ def train(
             hp["policy"], venv, seed=cfg.seed, device="cpu", tensorboard_log=str(run_dir / "tb"), verbose=0, **hp["ppo"]
         )
     ep_log = EpisodeLog(episodes_csv, start_episode=start_episode)
-    callbacks = CallbackList([*_make_callbacks(hp), ep_log, Checkpoint(run_dir, cfg.checkpoint_every, ep_log)])
+    extra = [StepHook(on_step)] if on_step is not None else []
+    callbacks = CallbackList([*_make_callbacks(hp), ep_log, Checkpoint(run_dir, cfg.checkpoint_every, ep_log), *extra])
     remaining = cfg.steps - int(model.num_timesteps)
     t0 = time.time()
     steps0 = int(model.num_timesteps)
