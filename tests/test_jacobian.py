@@ -201,7 +201,7 @@ def test_vessel_probes_stay_stable():
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     for _ in range(150):
-        obs, _, term, trunc, info = env.step(rng.uniform(-0.4, 0.4, 5).astype(np.float32))
+        _, _, term, trunc, info = env.step(rng.uniform(-0.4, 0.4, 5).astype(np.float32))
         assert not info["sim_unstable"], info.get("unstable_reason")
         assert info["probe_path_mm"] < 500
         if term or trunc:

@@ -53,8 +53,15 @@ def test_hyperparams_are_the_papers_network_and_shared():
 def test_run_folder_contents(runs, method):
     run = runs[method]
     assert run.name.startswith(f"JEDP-Stomach-v0__{method}__1__")
-    for name in ("config.yaml", "command.txt", "episodes.csv", "model.zip", "vecnormalize.pkl",
-                 "convergence.json", "summary.json"):  # fmt: skip
+    for name in (
+        "config.yaml",
+        "command.txt",
+        "episodes.csv",
+        "model.zip",
+        "vecnormalize.pkl",
+        "convergence.json",
+        "summary.json",
+    ):
         assert (run / name).exists(), name
     cfg = yaml.safe_load((run / "config.yaml").read_text())
     assert cfg["train"]["method"] == method
@@ -129,14 +136,29 @@ def test_convergence_detection_on_a_synthetic_curve():
 
 def test_finetune_loads_and_rejects_mismatched_observations(runs, tmp_path):
     run = train(
-        TrainConfig(method="ppo", env_id="JEDP/Vessel-v0", steps=512, n_envs=1, out=str(tmp_path),
-                    finetune_from=str(runs["ppo"])),  # fmt: skip
+        TrainConfig(
+            method="ppo",
+            env_id="JEDP/Vessel-v0",
+            steps=512,
+            n_envs=1,
+            out=str(tmp_path),
+            finetune_from=str(runs["ppo"]),
+        ),
         progress_bar=False,
     )
     assert json.loads((run / "summary.json").read_text())["num_timesteps"] >= 512
     with pytest.raises(ValueError, match="trained with --method ppo"):
-        train(TrainConfig(method="jedp", env_id="JEDP/Vessel-v0", steps=512, n_envs=1, out=str(tmp_path),
-                          finetune_from=str(runs["ppo"])), progress_bar=False)  # fmt: skip
+        train(
+            TrainConfig(
+                method="jedp",
+                env_id="JEDP/Vessel-v0",
+                steps=512,
+                n_envs=1,
+                out=str(tmp_path),
+                finetune_from=str(runs["ppo"]),
+            ),
+            progress_bar=False,
+        )
     from jedp.train.runner import check_observation_compatible
 
     with pytest.raises(ValueError, match=r"expects 15-D observations .* gives 90-D"):
@@ -145,8 +167,7 @@ def test_finetune_loads_and_rejects_mismatched_observations(runs, tmp_path):
 
 def test_same_seed_same_training(tmp_path):
     def params(seed):
-        run = train(TrainConfig(method="ppo", steps=512, n_envs=1, out=str(tmp_path), seed=seed),
-                    progress_bar=False)  # fmt: skip
+        run = train(TrainConfig(method="ppo", steps=512, n_envs=1, out=str(tmp_path), seed=seed), progress_bar=False)
         from stable_baselines3 import PPO
 
         model = PPO.load(run / "model.zip", device="cpu")
@@ -159,8 +180,25 @@ def test_same_seed_same_training(tmp_path):
 
 
 def test_kill_and_resume_continues_the_curve(tmp_path):
-    cmd = [sys.executable, "-m", "jedp.cli.main", "train", "--method", "ppo", "--steps", "100000", "--n-envs", "1",
-           "--checkpoint-every", "1024", "--out", str(tmp_path), "--no-progress", "--seed", "2"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "jedp.cli.main",
+        "train",
+        "--method",
+        "ppo",
+        "--steps",
+        "100000",
+        "--n-envs",
+        "1",
+        "--checkpoint-every",
+        "1024",
+        "--out",
+        str(tmp_path),
+        "--no-progress",
+        "--seed",
+        "2",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.time() + 240
@@ -179,8 +217,12 @@ def test_kill_and_resume_continues_the_curve(tmp_path):
     assert not (run / "model.zip").exists()
     ck_step = json.loads(pointer.read_text())["num_timesteps"]
     total = ck_step + 2048
-    out = subprocess.run([sys.executable, "-m", "jedp.cli.main", "train", "--resume", str(run), "--steps", str(total),
-                          "--no-progress"], capture_output=True, text=True, timeout=300)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-m", "jedp.cli.main", "train", "--resume", str(run), "--steps", str(total), "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     assert f"from step {ck_step}" in out.stdout
     summary = json.loads((run / "summary.json").read_text())

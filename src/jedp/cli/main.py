@@ -25,8 +25,12 @@ def _add_env_args(p: argparse.ArgumentParser, target_default: str | None = None)
     p.add_argument("--young-modulus", type=float, default=None, help="robot Young's modulus in Pa (default 15000)")
     p.add_argument("--poisson-ratio", type=float, default=None, help="robot Poisson ratio (default 0.3)")
     p.add_argument("--peristalsis-scale", type=float, default=None, help="anatomy motion scale (2 = doubled)")
-    p.add_argument("--tissue-young-modulus", type=float, default=None,
-                   help="anatomy wall Young's modulus in Pa (stomach default 3000, vessel 6000)")
+    p.add_argument(
+        "--tissue-young-modulus",
+        type=float,
+        default=None,
+        help="anatomy wall Young's modulus in Pa (stomach default 3000, vessel 6000)",
+    )
     p.add_argument("--target-list", default=target_default, choices=["A", "B"], help="target list")
 
 
@@ -43,18 +47,25 @@ def cmd_rollout(args) -> int:
     episodes, paths = [], []
     n_targets = len(env.unwrapped.target_positions_mm)
     for k in range(args.episodes):
-        ep, _, tips = run_episode(env, policy, target_index=k % n_targets, seed=args.seed if k == 0 else None,
-                                  record_tip=True)  # fmt: skip
+        ep, _, tips = run_episode(
+            env, policy, target_index=k % n_targets, seed=args.seed if k == 0 else None, record_tip=True
+        )
         episodes.append(ep)
         paths.append(tips)
-        print(f"episode {k}: target {ep.target_index} {'reached' if ep.success else 'missed'} "
-              f"error {ep.final_error_mm:.2f} mm, {ep.steps} steps, path {ep.path_mm:.1f} mm")  # fmt: skip
+        print(
+            f"episode {k}: target {ep.target_index} {'reached' if ep.success else 'missed'} "
+            f"error {ep.final_error_mm:.2f} mm, {ep.steps} steps, path {ep.path_mm:.1f} mm"
+        )
     m = summarize(episodes)
-    print(f"\n{args.policy} policy in {args.env}: SR {m['SR']:.0f} %  AE {m['AE']:.2f} mm  NS {m['NS']:.1f}  "
-          f"TL {m['TL']:.1f} mm  ({m['episodes']} episodes)")  # fmt: skip
+    print(
+        f"\n{args.policy} policy in {args.env}: SR {m['SR']:.0f} %  AE {m['AE']:.2f} mm  NS {m['NS']:.1f}  "
+        f"TL {m['TL']:.1f} mm  ({m['episodes']} episodes)"
+    )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    picture = plot_rollout(env.unwrapped, paths, episodes, out / "rollout.png", title=f"{args.policy} policy, {args.env}")
+    picture = plot_rollout(
+        env.unwrapped, paths, episodes, out / "rollout.png", title=f"{args.policy} policy, {args.env}"
+    )
     (out / "rollout.json").write_text(json.dumps({"metrics": m, "episodes": [e.to_dict() for e in episodes]}, indent=1))
     print(f"wrote {picture} and {out / 'rollout.json'}")
     env.close()
@@ -98,8 +109,10 @@ def cmd_train(args) -> int:
     print(f"run folder: {run}")
     conv = json.loads((run / "convergence.json").read_text())["episode_reward"]
     summary = json.loads((run / "summary.json").read_text())
-    print(f"steps {summary['num_timesteps']}, {summary['steps_per_s_this_session']} steps/s, "
-          f"converged (episode reward) at step {conv['converged_at_step']}")  # fmt: skip
+    print(
+        f"steps {summary['num_timesteps']}, {summary['steps_per_s_this_session']} steps/s, "
+        f"converged (episode reward) at step {conv['converged_at_step']}"
+    )
     return 0
 
 
@@ -134,8 +147,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("rollout", help="run episodes with a baseline policy, print metrics, write a picture")
     _add_env_args(r, target_default="A")
-    r.add_argument("--policy", choices=["jacobian", "random"], default="jacobian",
-                   help="jacobian: resolved-rate control from the estimated Jacobian; random: uniform actions")
+    r.add_argument(
+        "--policy",
+        choices=["jacobian", "random"],
+        default="jacobian",
+        help="jacobian: resolved-rate control from the estimated Jacobian; random: uniform actions",
+    )
     r.add_argument("--episodes", type=int, default=4)
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--out", default="reports/rollout")
@@ -150,8 +167,12 @@ def build_parser() -> argparse.ArgumentParser:
     tr = sub.add_parser("train", help="train PPO-RL (--method ppo) or JEDP-RL (--method jedp)")
     _add_env_args(tr)
     tr.add_argument("--method", choices=["ppo", "jedp"], default="jedp")
-    tr.add_argument("--steps", type=int, default=None, help="total env steps (default 100000; with --resume: "
-                    "the run's own total unless given)")
+    tr.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="total env steps (default 100000; with --resume: the run's own total unless given)",
+    )
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: CPU count)")
     tr.add_argument("--out", default="runs")

@@ -20,12 +20,22 @@ OBS_DIM = 15
 ACT_DIM = 5
 ACTION_LIMIT = 0.4
 OBS_NAMES = (
-    "tip_x_mm", "tip_y_mm", "tip_z_mm",
-    "tip_vx_mm_s", "tip_vy_mm_s", "tip_vz_mm_s",
-    "C1_mm", "C2_mm", "C3_mm", "C4_mm", "M_mm",
-    "contact_fx_n", "contact_fy_n", "contact_fz_n",
+    "tip_minus_target_x_mm",
+    "tip_minus_target_y_mm",
+    "tip_minus_target_z_mm",
+    "tip_vx_mm_s",
+    "tip_vy_mm_s",
+    "tip_vz_mm_s",
+    "C1_mm",
+    "C2_mm",
+    "C3_mm",
+    "C4_mm",
+    "M_mm",
+    "contact_fx_n",
+    "contact_fy_n",
+    "contact_fz_n",
     "contact_flag",
-)  # fmt: skip
+)
 ACTION_NAMES = ("C1", "C2", "C3", "C4", "M")
 
 _OBS_HIGH = np.array([500.0] * 3 + [1e4] * 3 + [500.0] * 5 + [100.0] * 3 + [1.0], np.float32)
@@ -42,18 +52,20 @@ class EndoscopeEnv(gym.Env):
 
     | idx | name | meaning                                                                      |
     |-----|------|------------------------------------------------------------------------------|
-    | 0-3 | C1-C4| increment of the cable pull, ``tendon_gain_mm`` mm per unit, integrated and clipped to [0, 6] mm |
-    | 4   | M    | increment of insertion depth, ``insertion_gain_mm`` mm per unit, integrated and clipped to [0, insertion_max_mm] |
+    | 0-3 | C1-C4| cable pull increment, ``tendon_gain_mm`` mm per unit; integrated, clipped to [0, 6] mm   |
+    | 4   | M    | insertion increment, ``insertion_gain_mm`` mm per unit; integrated, clipped to [0, max] |
 
     C1 lies on +y, C2 on +z, C3 on -y, C4 on -z; pulling a cable bends the tip towards its side. Opposite
     cables form an antagonistic pair: the net pull of the pair bends the robot, the other cable is slack.
 
     ## Observation space
-    ``Box((15,), float32)`` in mm, mm/s and N, in this order:
+    ``Box((15,), float32)`` in mm, mm/s and N, in this order. The tip position is measured from the target
+    (as an endoscopic camera that sees the target would): without it a policy could not tell which of
+    the 10 targets it is steering to. The absolute tip position is in ``info["tip_mm"]``.
 
     | idx   | observation                                                        |
     |-------|--------------------------------------------------------------------|
-    | 0-2   | tip position (world frame; origin at the end of the entry guide)   |
+    | 0-2   | tip position relative to the target (world axes): tip - target     |
     | 3-5   | tip velocity                                                       |
     | 6-10  | previous actuation: commanded C1..C4 pulls and insertion depth (mm)|
     | 11-13 | net contact force on the robot (N)                                 |
@@ -77,8 +89,8 @@ class EndoscopeEnv(gym.Env):
     | kwarg               | default   | meaning                                                   |
     |---------------------|-----------|-----------------------------------------------------------|
     | ``anatomy``         | -         | an ``Anatomy`` instance (the registered ids pass one in)  |
-    | ``young_modulus``   | 15000     | robot Young's modulus (Pa = SOFA mm·g·s units)            |
-    | ``poisson_ratio``   | 0.3       | robot Poisson ratio                                       |
+    | ``young_modulus``   | 15000     | robot Young's modulus (Pa = SOFA mm·g·s units); None keeps ``robot``'s |
+    | ``poisson_ratio``   | 0.3       | robot Poisson ratio; None keeps ``robot``'s               |
     | ``target_list``     | ``"A"``   | ``"A"`` (training), ``"B"`` (evaluation) or an (n, 3) array |
     | ``robot``           | default   | a ``RobotConfig`` (E and nu above override its fields)    |
     | ``sim``             | default   | a ``SimConfig`` (time step, control period)               |
@@ -94,8 +106,8 @@ class EndoscopeEnv(gym.Env):
         self,
         anatomy: Anatomy,
         *,
-        young_modulus: float = 15000.0,
-        poisson_ratio: float = 0.3,
+        young_modulus: float | None = None,
+        poisson_ratio: float | None = None,
         target_list: str | np.ndarray = "A",
         robot: RobotConfig | None = None,
         sim: SimConfig | None = None,
@@ -106,7 +118,7 @@ class EndoscopeEnv(gym.Env):
         progress_weight: float = 1.0,
         step_penalty: float = 0.05,
         path_weight: float = 0.02,
-        contact_weight: float = 1.0,
+        contact_weight: float = 5.0,
         success_bonus: float = 10.0,
         render_mode: str | None = None,
         width: int = 640,
@@ -115,12 +127,21 @@ class EndoscopeEnv(gym.Env):
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        for name, value in (("tendon_gain_mm", tendon_gain_mm), ("insertion_gain_mm", insertion_gain_mm),
-                            ("probe_period_s", probe_period_s), ("success_radius_mm", success_radius_mm)):  # fmt: skip
+        for name, value in (
+            ("tendon_gain_mm", tendon_gain_mm),
+            ("insertion_gain_mm", insertion_gain_mm),
+            ("probe_period_s", probe_period_s),
+            ("success_radius_mm", success_radius_mm),
+        ):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
         robot = robot or RobotConfig()
-        self.robot_cfg = replace(robot, young_modulus=float(young_modulus), poisson_ratio=float(poisson_ratio))
+        overrides = {
+            k: float(v)
+            for k, v in (("young_modulus", young_modulus), ("poisson_ratio", poisson_ratio))
+            if v is not None
+        }
+        self.robot_cfg = replace(robot, **overrides)
         self.physics = EndoscopePhysics(self.robot_cfg, anatomy, sim)
         self.target_positions_mm, self.target_branches = resolve_target_list(anatomy.name, target_list)
         self.action_gains_mm = np.array([tendon_gain_mm] * 4 + [insertion_gain_mm])
@@ -233,10 +254,12 @@ class EndoscopeEnv(gym.Env):
 
     def save_state(self):
         """Snapshot of the full physics state (and the episode bookkeeping that depends on it)."""
-        return (self.physics.save_state(), self._distance, self.probe_path_mm, self._last_obs.copy())
+        return (self.physics.save_state(), self._distance, self.probe_path_mm, self._last_obs.copy(), self.target_index)
 
     def restore_state(self, snapshot) -> None:
-        state, self._distance, self.probe_path_mm, last = snapshot
+        state, self._distance, self.probe_path_mm, last, self.target_index = snapshot
+        self._target = self.target_positions_mm[self.target_index]
+        self.physics.model.site_pos[self._target_site] = self._target * 1e-3
         self.physics.restore_state(state)
         self._last_obs = last.copy()
 
@@ -261,7 +284,13 @@ class EndoscopeEnv(gym.Env):
     def _observe(self) -> np.ndarray:
         p = self.physics
         obs = np.concatenate(
-            [p.tip_pos_mm, p.tip_vel_mm_s, p.actuation_mm, p.contact_force_n, [1.0 if p.in_contact else 0.0]]
+            [
+                p.tip_pos_mm - self._target,
+                p.tip_vel_mm_s,
+                p.actuation_mm,
+                p.contact_force_n,
+                [1.0 if p.in_contact else 0.0],
+            ]
         ).astype(np.float32)
         obs = np.clip(np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0), _OBS_LOW, _OBS_HIGH)
         self._last_obs = obs
@@ -276,6 +305,7 @@ class EndoscopeEnv(gym.Env):
             "probe_path_mm": self.probe_path_mm,
             "target_index": self.target_index,
             "target_mm": self._target.copy(),
+            "tip_mm": p.tip_pos_mm.copy(),
             "branch": self.target_branches[self.target_index],
             "sim_unstable": bool(unstable),
             "sim_time_s": float(p.data.time),
@@ -309,7 +339,15 @@ class EndoscopeEnv(gym.Env):
 
         if self._renderer is None:
             h, w = self._render_size
-            self._renderer = mujoco.Renderer(self.model, height=h, width=w)
+            _ensure_headless_gl()
+            try:
+                self._renderer = mujoco.Renderer(self.model, height=h, width=w)
+            except Exception as exc:
+                raise RuntimeError(
+                    f"cannot create an offscreen MuJoCo renderer ({exc}). Headless machines need "
+                    "MUJOCO_GL=egl (or osmesa) set before mujoco is first imported: set it in the environment, "
+                    "or import jedp before mujoco"
+                ) from exc
         opt = mujoco.MjvOption()
         opt.sitegroup[3] = 1
         self._renderer.update_scene(self.data, camera=camera or self._camera, scene_option=opt)
@@ -324,9 +362,27 @@ class EndoscopeEnv(gym.Env):
             self._viewer = None
 
 
-def make_anatomy(
-    anatomy: str, *, peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None
-) -> Anatomy:
+def _ensure_headless_gl() -> None:
+    """Switch MuJoCo's renderer to EGL when there is no display and mujoco picked GLFW at import.
+
+    MuJoCo chooses its GL backend from ``MUJOCO_GL`` when it is first imported; ``import jedp`` sets EGL,
+    but a script may have imported mujoco first. While PyOpenGL is not loaded yet, the choice can still
+    be changed.
+    """
+    if os.environ.get("DISPLAY") or not sys.platform.startswith("linux"):
+        return
+    from mujoco.rendering.classic import gl_context
+
+    ctx = getattr(gl_context, "GLContext", None)
+    if ctx is None or "glfw" not in ctx.__module__ or "OpenGL" in sys.modules:
+        return
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    from mujoco import egl
+
+    gl_context.GLContext = egl.GLContext
+
+
+def make_anatomy(anatomy: str, *, peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None) -> Anatomy:
     """An anatomy by name with the two knobs the study varies."""
     if anatomy == "stomach":
         cfg = StomachConfig(peristalsis_scale=peristalsis_scale)
@@ -366,8 +422,10 @@ class StomachEnv(EndoscopeEnv):
 
     def __init__(self, peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None, **kwargs: Any):
         kwargs.setdefault("robot", RobotConfig(insertion_max_mm=INSERTION_MAX_MM["stomach"]))
-        super().__init__(make_anatomy("stomach", peristalsis_scale=peristalsis_scale,
-                                      tissue_young_modulus=tissue_young_modulus), **kwargs)  # fmt: skip
+        super().__init__(
+            make_anatomy("stomach", peristalsis_scale=peristalsis_scale, tissue_young_modulus=tissue_young_modulus),
+            **kwargs,
+        )
 
 
 class VesselEnv(EndoscopeEnv):
@@ -375,5 +433,7 @@ class VesselEnv(EndoscopeEnv):
 
     def __init__(self, peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None, **kwargs: Any):
         kwargs.setdefault("robot", RobotConfig(insertion_max_mm=INSERTION_MAX_MM["vessel"]))
-        super().__init__(make_anatomy("vessel", peristalsis_scale=peristalsis_scale,
-                                      tissue_young_modulus=tissue_young_modulus), **kwargs)  # fmt: skip
+        super().__init__(
+            make_anatomy("vessel", peristalsis_scale=peristalsis_scale, tissue_young_modulus=tissue_young_modulus),
+            **kwargs,
+        )

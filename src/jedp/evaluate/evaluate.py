@@ -66,8 +66,13 @@ def code_version() -> str:
     import jedp
 
     try:
-        rev = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True, text=True, timeout=5,
-                             cwd=Path(__file__).resolve().parent).stdout.strip()  # fmt: skip
+        rev = subprocess.run(
+            ["git", "describe", "--always", "--dirty"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            cwd=Path(__file__).resolve().parent,
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         rev = ""
     return f"jedp {jedp.__version__}" + (f" ({rev})" if rev else "")
@@ -93,9 +98,14 @@ def evaluate_run(
     if total_steps <= 0:
         raise ValueError(f"--steps must be > 0, got {total_steps}")
     policy = TrainedPolicy(run_dir)
-    env, meta = make_eval_env(run_dir, env_id, target_list=target_list, young_modulus=young_modulus,
-                              peristalsis_scale=peristalsis_scale,
-                              tissue_young_modulus=tissue_young_modulus)  # fmt: skip
+    env, meta = make_eval_env(
+        run_dir,
+        env_id,
+        target_list=target_list,
+        young_modulus=young_modulus,
+        peristalsis_scale=peristalsis_scale,
+        tissue_young_modulus=tissue_young_modulus,
+    )
     check_observation_compatible(policy.obs_shape, env.observation_space.shape, str(run_dir))
     bar = None
     if progress:
@@ -127,8 +137,10 @@ def evaluate_run(
     if any(e.branch for e in episodes):
         out_dict["per_branch"] = per_branch(episodes)
     if out is None:
-        tag = (f"{meta['env_id'].replace('/', '-')}__{target_list}__E{young_modulus or 'def'}"
-               f"__P{peristalsis_scale or 'def'}__T{tissue_young_modulus or 'def'}")  # fmt: skip
+        tag = (
+            f"{meta['env_id'].replace('/', '-')}__{target_list}__E{young_modulus or 'def'}"
+            f"__P{peristalsis_scale or 'def'}__T{tissue_young_modulus or 'def'}"
+        )
         out = Path(run_dir) / "eval" / f"{tag}__s{seed}.json"
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -143,14 +155,23 @@ def print_report(result: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"{result['method']} on {result['env_id']} (targetlist_{result['target_list']}, "
-                        f"{result['steps_run']} steps)")  # fmt: skip
+    table = Table(
+        title=f"{result['method']} on {result['env_id']} (targetlist_{result['target_list']}, "
+        f"{result['steps_run']} steps)"
+    )
     for col in ("target", "episodes", "SR %", "AE mm", "NS", "TL mm", "TL probe mm"):
         table.add_column(col, justify="right")
 
     def row(name: str, m: dict) -> None:
-        table.add_row(name, str(m["episodes"]), f"{m['SR']:.1f}", f"{m['AE']:.2f}", f"{m['NS']:.1f}",
-                      f"{m['TL']:.1f}", f"{m['TL_probe']:.1f}")  # fmt: skip
+        table.add_row(
+            name,
+            str(m["episodes"]),
+            f"{m['SR']:.1f}",
+            f"{m['AE']:.2f}",
+            f"{m['NS']:.1f}",
+            f"{m['TL']:.1f}",
+            f"{m['TL_probe']:.1f}",
+        )
 
     for k, m in result["per_target"].items():
         row(k, m)
@@ -159,6 +180,8 @@ def print_report(result: dict[str, Any]) -> None:
     console.print(table)
     if "per_branch" in result:
         pb = result["per_branch"]
-        console.print(f"SR upper {pb['upper']['SR']:.1f} %, lower {pb['lower']['SR']:.1f} %, "
-                      f"ratio {pb['ratio']['upper_to_lower_SR']:.2f}")  # fmt: skip
+        console.print(
+            f"SR upper {pb['upper']['SR']:.1f} %, lower {pb['lower']['SR']:.1f} %, "
+            f"ratio {pb['ratio']['upper_to_lower_SR']:.2f}"
+        )
     console.print(f"written to {result.get('json_path')}")

@@ -22,8 +22,15 @@ class SequenceResult:
     tip_paths: list[np.ndarray] = field(default_factory=list)
 
 
-def run_episode(env: gym.Env, policy: Policy, *, target_index: int | None = None, seed: int | None = None,
-                max_steps: int | None = None, record_tip: bool = False):  # fmt: skip
+def run_episode(
+    env: gym.Env,
+    policy: Policy,
+    *,
+    target_index: int | None = None,
+    seed: int | None = None,
+    max_steps: int | None = None,
+    record_tip: bool = False,
+):
     """Run one episode; return (Episode or None if cut by ``max_steps``, steps, tip path array)."""
     options = {} if target_index is None else {"target_index": target_index}
     obs, info = env.reset(seed=seed, options=options)
@@ -52,8 +59,16 @@ def run_episode(env: gym.Env, policy: Policy, *, target_index: int | None = None
     return ep, steps, np.array(tips)
 
 
-def run_sequence(env: gym.Env, policy: Policy, *, total_steps: int = 10_000, seed: int = 0,
-                 n_targets: int | None = None, record_tips: int = 0, progress=None) -> SequenceResult:  # fmt: skip
+def run_sequence(
+    env: gym.Env,
+    policy: Policy,
+    *,
+    total_steps: int = 10_000,
+    seed: int = 0,
+    n_targets: int | None = None,
+    record_tips: int = 0,
+    progress=None,
+) -> SequenceResult:
     """Episodes back to back, targets cycled 0, 1, ..., n-1, 0, ... until ``total_steps`` RL steps ran."""
     n = n_targets or len(env.unwrapped.target_positions_mm)
     episodes: list[Episode] = []
@@ -61,8 +76,14 @@ def run_sequence(env: gym.Env, policy: Policy, *, total_steps: int = 10_000, see
     used = 0
     k = 0
     while used < total_steps:
-        ep, steps, tips = run_episode(env, policy, target_index=k % n, seed=seed + k if k == 0 else None,
-                                      max_steps=total_steps - used, record_tip=k < record_tips)  # fmt: skip
+        ep, steps, tips = run_episode(
+            env,
+            policy,
+            target_index=k % n,
+            seed=seed + k if k == 0 else None,
+            max_steps=total_steps - used,
+            record_tip=k < record_tips,
+        )
         used += steps
         if progress is not None:
             progress(steps)

@@ -93,7 +93,7 @@ class JacobianExploration(gym.Wrapper):
     # ------------------------------------------------------------------ gym API
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
-        aug, ok = self._augment(obs)
+        aug, _ = self._augment(obs)
         info = dict(info)
         info["probe_path_mm"] = self.env.unwrapped.probe_path_mm
         return aug, info

@@ -7,15 +7,15 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
 
 def try_render(env, camera: str = "side") -> np.ndarray | None:
     """A rendered frame, or None where no GL context can be made (headless machine without EGL/OSMesa)."""
     try:
         return env.render_rgb(camera)
-    except Exception:  # noqa: BLE001 - any GL failure means "no picture", never a crash
+    except Exception:
         return None
 
 
@@ -33,8 +33,15 @@ def plot_rollout(env, paths, episodes, out: Path, title: str = "") -> Path:
             color = f"C{k % 10}"
             ax.plot(p[:, i], p[:, j], "-", color=color, lw=1.4)
             tgt = env.target_positions_mm[ep.target_index]
-            ax.plot(tgt[i], tgt[j], "*", color=color, ms=12, mec="k",
-                    label=f"target {ep.target_index} ({'hit' if ep.success else 'miss'})")  # fmt: skip
+            ax.plot(
+                tgt[i],
+                tgt[j],
+                "*",
+                color=color,
+                ms=12,
+                mec="k",
+                label=f"target {ep.target_index} ({'hit' if ep.success else 'miss'})",
+            )
             ax.plot(p[0, i], p[0, j], "o", color="k", ms=4)
         ax.set_xlabel("x (mm)")
         ax.set_ylabel(("z" if j == 2 else "y") + " (mm)")

@@ -41,7 +41,7 @@ class Budget:
 
 BUDGETS = {
     "smoke": Budget(2048, 1024, 300, 1024, 25, (240, 320)),
-    "quick": Budget(150_000, 40_000, 10_000, 20_000, 100, (360, 480)),
+    "quick": Budget(80_000, 40_000, 10_000, 20_000, 100, (360, 480)),
     "paper": Budget(1_500_000, 300_000, 10_000, 50_000, 150, (480, 640)),
 }
 METHODS = ("ppo", "jedp")
@@ -160,27 +160,53 @@ def reproduce(budget: str = "quick", seeds: int = 1, out: Path = Path("reports/s
         for seed in range(seeds):
             per: dict[str, Any] = {"seed": seed, "runs": {}, "table1": {}, "table2": {}, "vessel": {}}
             for m in METHODS:
-                cfg = TrainConfig(method=m, env_id=STOMACH, steps=b.train_steps, seed=seed, n_envs=n_envs,
-                                  out=str(runs_dir), checkpoint_every=b.checkpoint_every)  # fmt: skip
+                cfg = TrainConfig(
+                    method=m,
+                    env_id=STOMACH,
+                    steps=b.train_steps,
+                    seed=seed,
+                    n_envs=n_envs,
+                    out=str(runs_dir),
+                    checkpoint_every=b.checkpoint_every,
+                )
                 per["runs"][m] = str(_train_stage(study, f"stomach_{m}_s{seed}", cfg, progress))
             for m in METHODS:
                 run = Path(per["runs"][m])
                 common = {"total_steps": b.eval_steps, "seed": 1000 + seed}
-                per["table1"][m] = _eval_stage(study, f"table1_{m}_s{seed}", run, progress, env_id=STOMACH,
-                                               target_list="B", **common)["overall"]  # fmt: skip
+                per["table1"][m] = _eval_stage(
+                    study, f"table1_{m}_s{seed}", run, progress, env_id=STOMACH, target_list="B", **common
+                )["overall"]
                 for cond, kw in TABLE2.items():
-                    res = _eval_stage(study, f"table2_{cond}_{m}_s{seed}", run, progress, env_id=STOMACH,
-                                      target_list="B", **kw, **common)  # fmt: skip
+                    res = _eval_stage(
+                        study,
+                        f"table2_{cond}_{m}_s{seed}",
+                        run,
+                        progress,
+                        env_id=STOMACH,
+                        target_list="B",
+                        **kw,
+                        **common,
+                    )
                     per["table2"].setdefault(cond, {})[m] = res["overall"]
-                zs = _eval_stage(study, f"vessel_zeroshot_{m}_s{seed}", run, progress, env_id=VESSEL,
-                                 target_list="B", **common)  # fmt: skip
-                ft_cfg = TrainConfig(method=m, env_id=VESSEL, steps=b.finetune_steps, seed=seed, n_envs=n_envs,
-                                     out=str(runs_dir), checkpoint_every=b.checkpoint_every,
-                                     env_kwargs={"target_list": "A"}, finetune_from=str(run))  # fmt: skip
+                zs = _eval_stage(
+                    study, f"vessel_zeroshot_{m}_s{seed}", run, progress, env_id=VESSEL, target_list="B", **common
+                )
+                ft_cfg = TrainConfig(
+                    method=m,
+                    env_id=VESSEL,
+                    steps=b.finetune_steps,
+                    seed=seed,
+                    n_envs=n_envs,
+                    out=str(runs_dir),
+                    checkpoint_every=b.checkpoint_every,
+                    env_kwargs={"target_list": "A"},
+                    finetune_from=str(run),
+                )
                 ft_run = _train_stage(study, f"vessel_finetune_{m}_s{seed}", ft_cfg, progress)
                 per["runs"][f"vessel_{m}"] = str(ft_run)
-                ft = _eval_stage(study, f"vessel_finetuned_{m}_s{seed}", ft_run, progress, env_id=VESSEL,
-                                 target_list="B", **common)  # fmt: skip
+                ft = _eval_stage(
+                    study, f"vessel_finetuned_{m}_s{seed}", ft_run, progress, env_id=VESSEL, target_list="B", **common
+                )
                 per["vessel"][m] = {
                     "zero_shot": zs["overall"],
                     "zero_shot_branch": zs.get("per_branch"),

@@ -10,11 +10,11 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from jedp.train.callbacks import read_episodes  # noqa: E402
-from jedp.train.convergence import smooth  # noqa: E402
+from jedp.train.callbacks import read_episodes
+from jedp.train.convergence import smooth
 
 METHODS = ("ppo", "jedp")
 LABEL = {"ppo": "PPO-RL", "jedp": "JEDP-RL"}
@@ -125,13 +125,12 @@ def record_videos(out: Path, results: dict, steps: int, size: tuple[int, int]) -
     for m in METHODS:
         for env_id, run_key in (("JEDP/Stomach-v0", m), ("JEDP/Vessel-v0", f"vessel_{m}")):
             run = seed0["runs"][run_key]
-            env, _ = make_eval_env(run, env_id, target_list="B", render_mode="rgb_array", height=size[0],
-                                   width=size[1])  # fmt: skip
+            env, _ = make_eval_env(run, env_id, target_list="B", render_mode="rgb_array", height=size[0], width=size[1])
             policy = TrainedPolicy(run)
             obs, _ = env.reset(seed=0, options={"target_index": 0})
             try:
                 frames = [env.unwrapped.render_rgb()]
-            except Exception as exc:  # noqa: BLE001 - no GL context on this machine
+            except Exception as exc:
                 env.close()
                 return [f"(videos skipped: no headless GL: {exc})"]
             for _ in range(steps):
@@ -160,8 +159,7 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
 
     # Figures --------------------------------------------------------------------------------------
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    _plot_curves(axes[0], runs, "reward", "episode reward (smoothed)",
-                 {m: conv[m][0] for m in METHODS})  # fmt: skip
+    _plot_curves(axes[0], runs, "reward", "episode reward (smoothed)", {m: conv[m][0] for m in METHODS})
     axes[0].set_title("Fig. 3a: training in the stomach (dashed: convergence, seed 0)")
     _plot_curves(axes[1], runs, "success", "success rate (smoothed)")
     axes[1].set_title("training success rate")
@@ -192,10 +190,18 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
     axes[1].set_title("Fig. 5b: best average episode length")
     zs = {m: [s["vessel"][m]["zero_shot"]["SR"] for s in seeds] for m in METHODS}
     ft = {m: [s["vessel"][m]["finetuned"]["SR"] for s in seeds] for m in METHODS}
-    axes[2].bar(x - 0.2, [bootstrap_ci(zs[m])[0] for m in METHODS], 0.4, label="zero-shot", color="lightgray",
-                edgecolor=[COLOR[m] for m in METHODS], linewidth=2)  # fmt: skip
-    axes[2].bar(x + 0.2, [bootstrap_ci(ft[m])[0] for m in METHODS], 0.4, label="fine-tuned",
-                color=[COLOR[m] for m in METHODS])  # fmt: skip
+    axes[2].bar(
+        x - 0.2,
+        [bootstrap_ci(zs[m])[0] for m in METHODS],
+        0.4,
+        label="zero-shot",
+        color="lightgray",
+        edgecolor=[COLOR[m] for m in METHODS],
+        linewidth=2,
+    )
+    axes[2].bar(
+        x + 0.2, [bootstrap_ci(ft[m])[0] for m in METHODS], 0.4, label="fine-tuned", color=[COLOR[m] for m in METHODS]
+    )
     axes[2].set_xticks(x, [LABEL[m] for m in METHODS])
     axes[2].set_ylabel("SR on vessel targetlist_B (%)")
     axes[2].set_title("Fig. 5c: zero-shot vs fine-tuned SR")
@@ -211,8 +217,10 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
         return [getter(s)[m][k] for s in seeds]
 
     def table(getter, paper_rows, ym) -> list[str]:
-        lines = ["| Policy | YM | SR [%] | AE [mm] | NS | TL [mm] (probes) | paper SR / AE / NS / TL |",
-                 "|---|---|---|---|---|---|---|"]  # fmt: skip
+        lines = [
+            "| Policy | YM | SR [%] | AE [mm] | NS | TL [mm] (probes) | paper SR / AE / NS / TL |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for m in METHODS:
             v = {k: metric_vals(getter, m, k) for k in (*METRICS, "TL_probe")}
             p = paper_rows[m]
@@ -225,46 +233,73 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
     def diffs(getter, k):
         return [getter(s)["jedp"][k] - getter(s)["ppo"][k] for s in seeds]
 
-    t1 = lambda s: s["table1"]  # noqa: E731
+    t1 = lambda s: s["table1"]
     claims = []
 
     def claim(text, paper_txt, ours_txt, v):
         claims.append((text, paper_txt, ours_txt, v))
 
-    claim("JEDP-RL converges faster than PPO-RL", "3.2x (0.36M vs 1.12M steps)",
-          f"ratio PPO/JEDP {cell(ratio, 2)} (PPO {cell(conv['ppo'], 0)}, JEDP {cell(conv['jedp'], 0)} steps)",
-          verdict([r - 1 for r in ratio], +1))  # fmt: skip
-    claim("JEDP-RL needs fewer navigation steps after convergence", "26 vs 32.5 (-25 %)",
-          f"{cell(ns_after['jedp'])} vs {cell(ns_after['ppo'])}",
-          verdict([j - p for j, p in zip(ns_after["jedp"], ns_after["ppo"], strict=True)], -1))  # fmt: skip
-    claim("Table I: JEDP-RL SR >= PPO-RL SR on unseen targets", "100 vs 99 %",
-          f"{cell(metric_vals(t1, 'jedp', 'SR'))} vs {cell(metric_vals(t1, 'ppo', 'SR'))} %",
-          verdict([d + 1e-9 for d in diffs(t1, "SR")], +1))  # fmt: skip
-    claim("Table I: JEDP-RL has lower average error", "1.83 vs 2.20 mm",
-          f"{cell(metric_vals(t1, 'jedp', 'AE'), 2)} vs {cell(metric_vals(t1, 'ppo', 'AE'), 2)} mm",
-          verdict(diffs(t1, "AE"), -1))  # fmt: skip
-    claim("Table I: JEDP-RL's trajectory is slightly longer (probes)", "21.39 vs 19.55 mm (+9.4 %)",
-          f"{cell(metric_vals(t1, 'jedp', 'TL'))} vs {cell(metric_vals(t1, 'ppo', 'TL'))} mm",
-          verdict(diffs(t1, "TL"), +1))  # fmt: skip
+    claim(
+        "JEDP-RL converges faster than PPO-RL",
+        "3.2x (0.36M vs 1.12M steps)",
+        f"ratio PPO/JEDP {cell(ratio, 2)} (PPO {cell(conv['ppo'], 0)}, JEDP {cell(conv['jedp'], 0)} steps)",
+        verdict([r - 1 for r in ratio], +1),
+    )
+    claim(
+        "JEDP-RL needs fewer navigation steps after convergence",
+        "26 vs 32.5 (-25 %)",
+        f"{cell(ns_after['jedp'])} vs {cell(ns_after['ppo'])}",
+        verdict([j - p for j, p in zip(ns_after["jedp"], ns_after["ppo"], strict=True)], -1),
+    )
+    claim(
+        "Table I: JEDP-RL SR >= PPO-RL SR on unseen targets",
+        "100 vs 99 %",
+        f"{cell(metric_vals(t1, 'jedp', 'SR'))} vs {cell(metric_vals(t1, 'ppo', 'SR'))} %",
+        verdict([d + 1e-9 for d in diffs(t1, "SR")], +1),
+    )
+    claim(
+        "Table I: JEDP-RL has lower average error",
+        "1.83 vs 2.20 mm",
+        f"{cell(metric_vals(t1, 'jedp', 'AE'), 2)} vs {cell(metric_vals(t1, 'ppo', 'AE'), 2)} mm",
+        verdict(diffs(t1, "AE"), -1),
+    )
+    claim(
+        "Table I: JEDP-RL's trajectory is slightly longer (probes)",
+        "21.39 vs 19.55 mm (+9.4 %)",
+        f"{cell(metric_vals(t1, 'jedp', 'TL'))} vs {cell(metric_vals(t1, 'ppo', 'TL'))} mm",
+        verdict(diffs(t1, "TL"), +1),
+    )
     for cond in paper["table2"]:
         if cond == "source":
             continue
-        g = lambda s, c=cond: s["table2"][c]  # noqa: E731
+        g = lambda s, c=cond: s["table2"][c]
         pj, pp = paper["table2"][cond]["jedp"]["SR"], paper["table2"][cond]["ppo"]["SR"]
-        claim(f"Table II {cond}: JEDP-RL SR > PPO-RL SR", f"{pj:g} vs {pp:g} %",
-              f"{cell(metric_vals(g, 'jedp', 'SR'))} vs {cell(metric_vals(g, 'ppo', 'SR'))} %",
-              verdict(diffs(g, "SR"), +1))  # fmt: skip
-    vz = lambda s: {m: s["vessel"][m]["zero_shot"] for m in METHODS}  # noqa: E731
-    vf = lambda s: {m: s["vessel"][m]["finetuned"] for m in METHODS}  # noqa: E731
-    claim("Vessel zero-shot: JEDP-RL SR > PPO-RL SR", "+11 points",
-          f"{cell(metric_vals(vz, 'jedp', 'SR'))} vs {cell(metric_vals(vz, 'ppo', 'SR'))} %",
-          verdict(diffs(vz, "SR"), +1))  # fmt: skip
-    claim("Vessel fine-tuned: JEDP-RL SR > PPO-RL SR", "83 vs 50 %",
-          f"{cell(metric_vals(vf, 'jedp', 'SR'))} vs {cell(metric_vals(vf, 'ppo', 'SR'))} %",
-          verdict(diffs(vf, "SR"), +1))  # fmt: skip
-    claim("Fine-tuning: PPO-RL's best average episode length is longer than JEDP-RL's", "+19 %",
-          f"{cell(best_len['ppo'])} vs {cell(best_len['jedp'])} steps",
-          verdict([p - j for p, j in zip(best_len["ppo"], best_len["jedp"], strict=True)], +1))  # fmt: skip
+        claim(
+            f"Table II {cond}: JEDP-RL SR > PPO-RL SR",
+            f"{pj:g} vs {pp:g} %",
+            f"{cell(metric_vals(g, 'jedp', 'SR'))} vs {cell(metric_vals(g, 'ppo', 'SR'))} %",
+            verdict(diffs(g, "SR"), +1),
+        )
+    vz = lambda s: {m: s["vessel"][m]["zero_shot"] for m in METHODS}
+    vf = lambda s: {m: s["vessel"][m]["finetuned"] for m in METHODS}
+    claim(
+        "Vessel zero-shot: JEDP-RL SR > PPO-RL SR",
+        "+11 points",
+        f"{cell(metric_vals(vz, 'jedp', 'SR'))} vs {cell(metric_vals(vz, 'ppo', 'SR'))} %",
+        verdict(diffs(vz, "SR"), +1),
+    )
+    claim(
+        "Vessel fine-tuned: JEDP-RL SR > PPO-RL SR",
+        "83 vs 50 %",
+        f"{cell(metric_vals(vf, 'jedp', 'SR'))} vs {cell(metric_vals(vf, 'ppo', 'SR'))} %",
+        verdict(diffs(vf, "SR"), +1),
+    )
+    claim(
+        "Fine-tuning: PPO-RL's best average episode length is longer than JEDP-RL's",
+        "+19 %",
+        f"{cell(best_len['ppo'])} vs {cell(best_len['jedp'])} steps",
+        verdict([p - j for p, j in zip(best_len["ppo"], best_len["jedp"], strict=True)], +1),
+    )
 
     def branch_vals(m, which, b):
         out_v = []
@@ -273,14 +308,20 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
             out_v.append(pb[b]["SR"] if pb else float("nan"))
         return out_v
 
-    imbalance = {m: [abs(u - lo) for u, lo in zip(branch_vals(m, "finetuned", "upper"),
-                                                 branch_vals(m, "finetuned", "lower"), strict=True)]
-                 for m in METHODS}  # fmt: skip
-    claim("Vessel fine-tuned: JEDP-RL is more balanced across branches (|SR_up - SR_low| smaller)",
-          "PPO 82/7 %, JEDP 82/69 %",
-          f"PPO {cell(branch_vals('ppo', 'finetuned', 'upper'))}/{cell(branch_vals('ppo', 'finetuned', 'lower'))} %, "
-          f"JEDP {cell(branch_vals('jedp', 'finetuned', 'upper'))}/{cell(branch_vals('jedp', 'finetuned', 'lower'))} %",
-          verdict([j - p for j, p in zip(imbalance["jedp"], imbalance["ppo"], strict=True)], -1))  # fmt: skip
+    imbalance = {
+        m: [
+            abs(u - lo)
+            for u, lo in zip(branch_vals(m, "finetuned", "upper"), branch_vals(m, "finetuned", "lower"), strict=True)
+        ]
+        for m in METHODS
+    }
+    claim(
+        "Vessel fine-tuned: JEDP-RL is more balanced across branches (|SR_up - SR_low| smaller)",
+        "PPO 82/7 %, JEDP 82/69 %",
+        f"PPO {cell(branch_vals('ppo', 'finetuned', 'upper'))}/{cell(branch_vals('ppo', 'finetuned', 'lower'))} %, "
+        f"JEDP {cell(branch_vals('jedp', 'finetuned', 'upper'))}/{cell(branch_vals('jedp', 'finetuned', 'lower'))} %",
+        verdict([j - p for j, p in zip(imbalance["jedp"], imbalance["ppo"], strict=True)], -1),
+    )
 
     # Markdown -------------------------------------------------------------------------------------
     md = [
@@ -319,8 +360,11 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
         "## Table II — generalization",
         "",
     ]
-    names = {"peristalsis_x2_altered_tissue": ("doubled peristalsis, stomach wall E 3000 -> 1500 Pa", 15000),
-             "robot_E_10000": ("robot E = 10000", 10000), "robot_E_25000": ("robot E = 25000", 25000)}  # fmt: skip
+    names = {
+        "peristalsis_x2_altered_tissue": ("doubled peristalsis, stomach wall E 3000 -> 1500 Pa", 15000),
+        "robot_E_10000": ("robot E = 10000", 10000),
+        "robot_E_25000": ("robot E = 25000", 25000),
+    }
     for cond, (title, ym) in names.items():
         md += [f"**{title}**", "", *table(lambda s, c=cond: s["table2"][c], paper["table2"][cond], ym), ""]
     md += [
@@ -333,8 +377,10 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
     for m in METHODS:
         up, lo = branch_vals(m, "finetuned", "upper"), branch_vals(m, "finetuned", "lower")
         ratios = [u / lw if lw else float("nan") for u, lw in zip(up, lo, strict=True)]
-        md.append(f"| {LABEL[m]} | {cell(zs[m])} | {cell(ft[m])} | {cell(up)} / {cell(lo)} | {cell(ratios, 2)} | "
-                  f"{cell(best_len[m])} |")  # fmt: skip
+        md.append(
+            f"| {LABEL[m]} | {cell(zs[m])} | {cell(ft[m])} | {cell(up)} / {cell(lo)} | {cell(ratios, 2)} | "
+            f"{cell(best_len[m])} |"
+        )
     md += [
         "",
         "Paper: zero-shot JEDP-RL +11 points over PPO-RL; fine-tuned SR 83 % vs 50 %; "
@@ -354,8 +400,12 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
     for s in seeds:
         for k, r in s["runs"].items():
             md.append(f"| seed {s['seed']} {k} | `{Path(r).relative_to(out) if Path(r).is_relative_to(out) else r}` |")
-    md += ["", "Evaluation JSONs (config and code version inside) are under `evals/`; `state.json` maps stages to "
-           "their outputs.", ""]  # fmt: skip
+    md += [
+        "",
+        "Evaluation JSONs (config and code version inside) are under `evals/`; `state.json` maps stages to "
+        "their outputs.",
+        "",
+    ]
     (out / "report.md").write_text("\n".join(md))
     summary = {
         "info": info,

@@ -33,9 +33,7 @@ def bending_stiffness(young_modulus_pa: float, radius_m: float, link_length_m: f
     return young_modulus_pa * second_moment_of_area(radius_m) / link_length_m
 
 
-def torsional_stiffness(
-    young_modulus_pa: float, poisson_ratio: float, radius_m: float, link_length_m: float
-) -> float:
+def torsional_stiffness(young_modulus_pa: float, poisson_ratio: float, radius_m: float, link_length_m: float) -> float:
     """Rotational stiffness of one torsion hinge, ``k = G J / l`` (N·m/rad)."""
     return shear_modulus(young_modulus_pa, poisson_ratio) * polar_moment_of_area(radius_m) / link_length_m
 

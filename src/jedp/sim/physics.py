@@ -85,7 +85,9 @@ class EndoscopePhysics:
         self.wall_qpos = m.jnt_qposadr[wall_joints]
         self.wall_dof = m.jnt_dofadr[wall_joints]
         self.wall_k = np.asarray(anatomy.patches.stiffness)
-        self._sens = {n: (m.sensor_adr[m.sensor(n).id], m.sensor_dim[m.sensor(n).id]) for n in ("tip_pos", "tip_vel", "contact")}
+        self._sens = {
+            n: (m.sensor_adr[m.sensor(n).id], m.sensor_dim[m.sensor(n).id]) for n in ("tip_pos", "tip_vel", "contact")
+        }
         anatomy.link_area_m2 = 2.0 * robot.radius_m * robot.link_length_m
         # Rest lengths of the cables with the robot straight.
         mujoco.mj_forward(m, self.data)
@@ -225,7 +227,9 @@ class EndoscopePhysics:
         """
         m, d = self.model, self.data
         n = self.sim_cfg.substeps if n_substeps is None else n_substeps
-        before = [d.warning[w].number for w in _DIVERGENCE_WARNINGS]
+        # MuJoCo auto-resets diverged data (counters restart), so count from zero every call.
+        for w in _DIVERGENCE_WARNINGS:
+            d.warning[w].number = 0
         tip = d.site_xpos[self.tip_site]
         last = tip.copy()
         path = 0.0
@@ -242,9 +246,8 @@ class EndoscopePhysics:
         mujoco.mj_forward(m, d)
         path += math.dist(tip, last)
         self.tip_path_mm += path * 1e3
-        after = [d.warning[w].number for w in _DIVERGENCE_WARNINGS]
-        if after != before:
-            names = [w.name for w, a, b in zip(_DIVERGENCE_WARNINGS, after, before, strict=True) if a != b]
+        names = [w.name for w in _DIVERGENCE_WARNINGS if d.warning[w].number > 0]
+        if names:
             self.unstable_reason = f"MuJoCo warning {', '.join(names)} at t={d.time:.3f}s"
             return False
         if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):

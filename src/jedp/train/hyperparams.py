@@ -60,7 +60,7 @@ def load_hyperparams(env_id: str, path: str | Path | None = None) -> dict[str, A
         normalize = {}
     callbacks = []
     for entry in raw.get("callback", []) or []:
-        (name, kwargs), = entry.items()
+        ((name, kwargs),) = entry.items()
         callbacks.append((name, kwargs or {}))
     return {
         "ppo": ppo,

@@ -78,9 +78,9 @@ class TrainConfig:
 
 def make_env(env_id: str, method: str, env_kwargs: dict[str, Any], jacobian: dict[str, Any]) -> gym.Env:
     """One training env: gym.make, the Jacobian wrapper for JEDP-RL, then SB3's Monitor."""
-    import jedp  # noqa: F401  (registers the ids in subprocesses)
     from stable_baselines3.common.monitor import Monitor
 
+    import jedp  # noqa: F401  (registers the ids in subprocesses)
     from jedp.jacobian import JacobianExploration
 
     env = gym.make(env_id, **env_kwargs)
@@ -133,6 +133,7 @@ def _make_callbacks(hp: dict[str, Any]):
 def check_observation_compatible(model_shape: tuple[int, ...], env_shape: tuple[int, ...], source: str) -> None:
     """Raise a clear error when a saved policy and an env disagree on the observation size."""
     if tuple(model_shape) != tuple(env_shape):
+
         def kind(n: int) -> str:
             return "PPO-RL, no Jacobian" if n == 15 else "JEDP-RL, with vec(J)"
 
@@ -184,8 +185,11 @@ def train(
         if not (run_dir / "config.yaml").exists():
             raise FileNotFoundError(f"{run_dir} is not a run folder (no config.yaml)")
         cfg = load_run_config(run_dir)
-        done = json.loads((run_dir / "summary.json").read_text())["num_timesteps"] if (
-            run_dir / "summary.json").exists() else None  # fmt: skip
+        done = (
+            json.loads((run_dir / "summary.json").read_text())["num_timesteps"]
+            if (run_dir / "summary.json").exists()
+            else None
+        )
         if total_steps is not None and total_steps != cfg.steps:
             cfg = dataclasses.replace(cfg, steps=int(total_steps))
             _update_config_steps(run_dir, cfg.steps)

@@ -1,0 +1,364 @@
+"""Environment throughput: RL steps per second of one single-threaded process, and where the time goes.
+
+For ``JEDP/Stomach-v0`` and ``JEDP/Vessel-v0`` two scenarios are timed:
+
+* ``random``: uniform random actions over the whole action box through the registered env (``gym.make``
+  wrappers included, as an RL learner sees it), resetting when an episode ends;
+* ``contact``: a contact-heavy scripted scenario: first drive into the wall (one cable pulled to its
+  maximum, then insertion, until the contact flag ``obs[14]`` is 1), then small random actions around that
+  pose (a mean-reverting command plus noise) on the unwrapped env, so no time limit pulls it away. The
+  fraction of steps in contact is measured and reported.
+
+For each case the same action sequence is run twice: once plain (the throughput), once with
+``mujoco.mj_step`` wrapped in a timer (same trajectory, the env is deterministic), which gives MuJoCo's own
+per-step cost and its share of an RL step; the rest is Python overhead (actuation slew, loads, sensing,
+observation, reward, wrappers). A bare ``mj_step`` loop from the scenario's final state is timed too.
+Finally a cProfile of the stomach random case, top 10 by cumulative time.
+
+Run: ``PYTHONPATH=src python benchmarks/env_throughput.py --steps 3000`` on an idle machine.
+"""
+
+from __future__ import annotations
+
+import os
+
+# One core: keep any BLAS/OpenMP pool to one thread (MuJoCo's mj_step is single-threaded anyway).
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import cProfile  # noqa: E402
+import io  # noqa: E402
+import platform  # noqa: E402
+import pstats  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from dataclasses import dataclass, field  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import gymnasium as gym  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jedp  # noqa: E402  (registers the envs)
+
+RESULTS = Path(__file__).resolve().parent / "results" / "env_throughput.md"
+ACTION_LIMIT = 0.4
+#: Cable pulled to drive into the wall, per env: C1 (+y) bends the tip into the stomach's cardia wall,
+#: C2 (+z) into the vessel trunk's upper wall.
+CONTACT_CABLE = {"JEDP/Stomach-v0": 0, "JEDP/Vessel-v0": 1}
+
+
+@dataclass
+class Result:
+    env_id: str
+    scenario: str
+    steps: int
+    wall_s: float
+    resets: int = 0
+    reset_s: float = 0.0
+    contact_steps: int = 0
+    mj_calls: int = 0
+    mj_s: float = 0.0
+    bare_mj_us: float = 0.0
+    substeps: int = 0
+    mean_ncon: float = 0.0
+    instrumented_wall_s: float = 0.0
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def steps_per_s(self) -> float:
+        return self.steps / self.wall_s
+
+    @property
+    def contact_fraction(self) -> float:
+        return self.contact_steps / self.steps
+
+    @property
+    def mj_us(self) -> float:
+        return 1e6 * self.mj_s / max(self.mj_calls, 1)
+
+    @property
+    def mj_share(self) -> float:
+        return self.mj_s / self.instrumented_wall_s if self.instrumented_wall_s else float("nan")
+
+
+class MjStepTimer:
+    """Temporarily replace ``mujoco.mj_step`` with a timed call (the physics calls it through the module)."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+        self.seconds = 0.0
+        self.ncon = 0
+        self._orig = mujoco.mj_step
+
+    def __enter__(self) -> MjStepTimer:
+        orig = self._orig
+        clock = time.perf_counter
+
+        def timed(m, d, *args):
+            t = clock()
+            orig(m, d, *args)
+            self.seconds += clock() - t
+            self.calls += 1
+            self.ncon += d.ncon
+
+        mujoco.mj_step = timed
+        return self
+
+    def __exit__(self, *exc) -> None:
+        mujoco.mj_step = self._orig
+
+
+def bare_mj_step_us(env: gym.Env, n: int = 2000) -> float:
+    """Cost of ``mj_step`` alone in a tight loop from the env's current state (state restored after)."""
+    u = env.unwrapped
+    snap = u.save_state()
+    m, d = u.model, u.data
+    step = mujoco.mj_step
+    t = time.perf_counter()
+    for _ in range(n):
+        step(m, d)
+    dt = time.perf_counter() - t
+    u.restore_state(snap)
+    return 1e6 * dt / n
+
+
+# ---------------------------------------------------------------- scenarios
+def run_random(env: gym.Env, actions: np.ndarray, seed: int) -> tuple[float, int, float, int]:
+    """Step through ``actions``; return (wall_s, resets, reset_s, contact_steps)."""
+    env.reset(seed=seed)
+    resets, reset_s, contacts = 0, 0.0, 0
+    clock = time.perf_counter
+    t0 = clock()
+    for a in actions:
+        obs, _, terminated, truncated, _ = env.step(a)
+        contacts += obs[14] > 0.5
+        if terminated or truncated:
+            t = clock()
+            env.reset()
+            reset_s += clock() - t
+            resets += 1
+    return clock() - t0, resets, reset_s, int(contacts)
+
+
+def drive_into_wall(
+    env: gym.Env, env_id: str, cable: int, seed: int, press_steps: int = 3, max_steps: int = 300
+) -> np.ndarray:
+    """Pull ``cable`` to its maximum, then insert, until the contact flag is set; return that actuation.
+
+    The cable keeps pulling ``press_steps`` steps past the first contact (the insertion stops), to press the
+    tip into the wall a little.
+    """
+    u = env.unwrapped
+    env.reset(seed=seed)
+    cable_max = u.physics.robot_cfg.cable_max_mm
+    touched = None
+    for i in range(max_steps):
+        a = np.zeros(5, np.float32)
+        a[cable] = ACTION_LIMIT
+        if touched is None and u.physics.pulls_mm[cable] >= cable_max:
+            a[4] = ACTION_LIMIT
+        obs, *_ = u.step(a)
+        if touched is None and obs[14] > 0.5:
+            touched = i
+        if touched is not None and i - touched >= press_steps:
+            return u.physics.actuation_mm.copy()
+    raise RuntimeError(f"{env_id}: no wall contact within {max_steps} steps")
+
+
+def run_contact(env: gym.Env, pose_mm: np.ndarray, snapshot, n: int, seed: int) -> tuple[float, int]:
+    """From the wall-contact ``snapshot``, ``n`` small random actions around the pose; (wall_s, contacts).
+
+    Each action pulls the command halfway back to ``pose_mm`` and adds uniform noise of +-0.05, so the
+    robot jiggles against the wall instead of random-walking away from it.
+    """
+    u = env.unwrapped
+    u.restore_state(snapshot)
+    noise = np.random.default_rng(seed).uniform(-0.05, 0.05, (n, 5))
+    gains = u.action_gains_mm
+    phys = u.physics
+    contacts = 0
+    clock = time.perf_counter
+    t0 = clock()
+    for i in range(n):
+        a = np.clip(0.5 * (pose_mm - phys.actuation_mm) / gains + noise[i], -ACTION_LIMIT, ACTION_LIMIT)
+        obs, *_ = u.step(a.astype(np.float32))
+        contacts += obs[14] > 0.5
+    return clock() - t0, int(contacts)
+
+
+def bench_env(env_id: str, steps: int, seed: int) -> list[Result]:
+    results = []
+    env = gym.make(env_id)
+    u = env.unwrapped
+    substeps = u.physics.sim_cfg.substeps
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(-ACTION_LIMIT, ACTION_LIMIT, (steps, 5)).astype(np.float32)
+    run_random(env, actions[: min(50, steps)], seed)  # warm-up (imports, caches)
+
+    wall, resets, reset_s, contacts = run_random(env, actions, seed)
+    res = Result(env_id, "random", steps, wall, resets=resets, reset_s=reset_s, contact_steps=contacts)
+    with MjStepTimer() as timer:
+        t = time.perf_counter()
+        run_random(env, actions, seed)
+        res.instrumented_wall_s = time.perf_counter() - t
+    res.mj_calls, res.mj_s, res.substeps = timer.calls, timer.seconds, substeps
+    res.mean_ncon = timer.ncon / max(timer.calls, 1)
+    res.bare_mj_us = bare_mj_step_us(env)
+    results.append(res)
+
+    pose = drive_into_wall(env, env_id, CONTACT_CABLE[env_id], seed)
+    snapshot = u.save_state()
+    run_contact(env, pose, snapshot, min(50, steps), seed)  # warm-up
+    wall, contacts = run_contact(env, pose, snapshot, steps, seed)
+    res = Result(env_id, "contact", steps, wall, contact_steps=contacts)
+    res.notes.append(f"drove into the wall at actuation {np.round(pose, 2).tolist()} mm (C1..C4, M)")
+    with MjStepTimer() as timer:
+        t = time.perf_counter()
+        run_contact(env, pose, snapshot, steps, seed)
+        res.instrumented_wall_s = time.perf_counter() - t
+    res.mj_calls, res.mj_s, res.substeps = timer.calls, timer.seconds, substeps
+    res.mean_ncon = timer.ncon / max(timer.calls, 1)
+    res.bare_mj_us = bare_mj_step_us(env)
+    results.append(res)
+    env.close()
+    return results
+
+
+def profile_stomach_random(steps: int, seed: int, top: int = 10) -> str:
+    env = gym.make("JEDP/Stomach-v0")
+    actions = np.random.default_rng(seed).uniform(-ACTION_LIMIT, ACTION_LIMIT, (steps, 5)).astype(np.float32)
+    run_random(env, actions[:20], seed)
+    prof = cProfile.Profile()
+    prof.enable()
+    run_random(env, actions, seed)
+    prof.disable()
+    env.close()
+    buf = io.StringIO()
+    pstats.Stats(prof, stream=buf).strip_dirs().sort_stats("cumulative").print_stats(top)
+    # Keep the table itself, drop the preamble's blank lines.
+    return "\n".join(line.rstrip() for line in buf.getvalue().strip().splitlines())
+
+
+# ---------------------------------------------------------------- report
+def machine_description() -> dict[str, str]:
+    cpu = platform.processor() or "unknown"
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    try:
+        affinity = len(os.sched_getaffinity(0))
+    except AttributeError:
+        affinity = os.cpu_count() or 0
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
+    return {
+        "platform": platform.platform(),
+        "cpu": cpu,
+        "cpu count": f"{os.cpu_count()} (usable by this process: {affinity})",
+        "load average at start (1, 5, 15 min)": load,
+        "python": sys.version.split()[0] + f" ({platform.python_implementation()})",
+        "mujoco": mujoco.__version__,
+        "gymnasium": gym.__version__,
+        "numpy": np.__version__,
+        "jedp": jedp.__version__,
+    }
+
+
+def render_markdown(machine: dict[str, str], results: list[Result], profile: str, args, elapsed: float) -> str:
+    lines = [
+        "# Environment throughput",
+        "",
+        f"One process, single-threaded, {args.steps} RL steps per case (seed {args.seed}). One RL step = "
+        f"{results[0].substeps} MuJoCo steps (control period / time step).",
+        "",
+        "| | |",
+        "|---|---|",
+        *[f"| {k} | {v} |" for k, v in machine.items()],
+        "",
+        "| env | scenario | RL steps/s | ms / RL step | contact fraction | mean contacts | mj_step µs (in env) "
+        "| mj_step µs (bare loop) | MuJoCo share of RL step | Python overhead / RL step (ms) | resets |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in results:
+        ms = 1e3 * r.wall_s / r.steps
+        overhead_ms = 1e3 * (r.instrumented_wall_s - r.mj_s) / r.steps
+        lines.append(
+            f"| {r.env_id} | {r.scenario} | {r.steps_per_s:.0f} | {ms:.3f} | {r.contact_fraction:.2f} "
+            f"| {r.mean_ncon:.1f} | {r.mj_us:.1f} | {r.bare_mj_us:.1f} | {r.mj_share:.0%} "
+            f"| {overhead_ms:.3f} | {r.resets} |"
+        )
+    lines += [
+        "",
+        "* RL steps/s: plain run (no instrumentation). `random` goes through the `gym.make` wrappers "
+        "(TimeLimit, OrderEnforcing, PassiveEnvChecker) and includes the resets; `contact` steps the "
+        "unwrapped env.",
+        "* mj_step µs (in env): `mujoco.mj_step` timed call by call in a second, identical run; the MuJoCo "
+        "share is its total over that run's wall time, and the Python overhead is the rest of that run's time per "
+        "RL step (instrumentation included, ~0.2 µs per mj_step call).",
+        "* mj_step µs (bare loop): 2000 `mj_step` calls in a tight loop from the case's final state.",
+        "* contact fraction: steps whose observation has the contact flag (obs[14]) set.",
+    ]
+    for r in results:
+        for note in r.notes:
+            lines.append(f"* {r.env_id} {r.scenario}: {note}.")
+    lines += [
+        "",
+        f"## cProfile: JEDP/Stomach-v0 random, {args.profile_steps} steps, top 10 by cumulative time",
+        "",
+        "```",
+        profile,
+        "```",
+        "",
+        f"Total benchmark wall time: {elapsed:.1f} s.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=3000, help="RL steps per timed case")
+    parser.add_argument("--out", type=Path, default=RESULTS, help="markdown report")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--envs", nargs="+", default=["JEDP/Stomach-v0", "JEDP/Vessel-v0"])
+    parser.add_argument("--profile-steps", type=int, default=None, help="steps for cProfile (default: --steps)")
+    parser.add_argument("--cpu", type=int, default=None, help="pin the process to this CPU (Linux)")
+    args = parser.parse_args(argv)
+    if args.steps < 1:
+        parser.error("--steps must be >= 1")
+    args.profile_steps = args.profile_steps or args.steps
+    if args.cpu is not None:
+        os.sched_setaffinity(0, {args.cpu})
+
+    t0 = time.perf_counter()
+    machine = machine_description()
+    for k, v in machine.items():
+        print(f"{k:>38}: {v}")
+    results: list[Result] = []
+    for env_id in args.envs:
+        for r in bench_env(env_id, args.steps, args.seed):
+            results.append(r)
+            print(
+                f"{r.env_id:>16} {r.scenario:>8}: {r.steps_per_s:7.0f} steps/s, contact {r.contact_fraction:.2f}, "
+                f"mj_step {r.mj_us:.1f} µs (bare {r.bare_mj_us:.1f}) x {r.substeps}, MuJoCo share {r.mj_share:.0%}",
+                flush=True,
+            )
+    profile = profile_stomach_random(args.profile_steps, args.seed)
+    print(profile)
+    elapsed = time.perf_counter() - t0
+    if hasattr(os, "getloadavg"):
+        # A load well above 1 means other processes shared the cores: the numbers are then pessimistic.
+        machine["load average at end (1, 5, 15 min)"] = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(render_markdown(machine, results, profile, args, elapsed))
+    print(f"\nwrote {args.out} ({elapsed:.1f} s)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,69 @@
+"""Training throughput: environment steps per second including PPO updates, PPO-RL vs JEDP-RL.
+
+Both methods train with the same hyperparameters (jedp/data/ppo.yml) and ``--n-envs`` SubprocVecEnv
+workers for ``--steps`` steps, measured in one run of this script so the ratio is fair.
+Targets of issue 3: >= 600 steps/s for PPO-RL and >= 200 for JEDP-RL on 2 cores.
+
+Run: ``python benchmarks/train_throughput.py`` on an idle machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import tempfile
+from pathlib import Path
+
+import mujoco
+
+from jedp.train import TrainConfig, train
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=16384)
+    ap.add_argument("--n-envs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--out", default="benchmarks/results/train_throughput.md")
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="jedp_bench_"))
+    rows = []
+    try:
+        for method in ("ppo", "jedp"):
+            run = train(
+                TrainConfig(method=method, steps=args.steps, n_envs=args.n_envs, out=str(tmp), checkpoint_every=10**9),
+                progress_bar=False,
+                argv=["benchmark"],
+            )
+            s = json.loads((run / "summary.json").read_text())
+            rows.append((method, s["num_timesteps"], s["wall_s_this_session"], s["steps_per_s_this_session"]))
+            print(f"{method}: {s['steps_per_s_this_session']} steps/s")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    target = {"ppo": 600, "jedp": 200}
+    lines = [
+        "# Training throughput (env steps/s including PPO updates)",
+        "",
+        f"Machine: {platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
+        f"MuJoCo {mujoco.__version__}. {args.n_envs} SubprocVecEnv workers, {args.steps} steps per method, "
+        "JEDP/Stomach-v0, hyperparameters jedp/data/ppo.yml (n_steps 512/env, 10 epochs, batch 256).",
+        "Command: `python benchmarks/train_throughput.py"
+        + (f" --steps {args.steps}" if args.steps != 16384 else "")
+        + "`",
+        "",
+        "| method | steps | wall s | steps/s | target |",
+        "|---|---|---|---|---|",
+        *[f"| {m} | {n} | {w:.1f} | {r:.0f} | >= {target[m]} |" for m, n, w, r in rows],
+        "",
+        f"Ratio PPO-RL / JEDP-RL: {rows[0][3] / rows[1][3]:.2f} (JEDP-RL runs 5 probes + 1 return move of "
+        "20 ms each per RL step: 36 MuJoCo steps instead of 12).",
+    ]
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
