@@ -134,6 +134,7 @@ class Stomach(Anatomy):
         super().__init__()
         self.cfg = cfg or StomachConfig()
         self.motion_period_s = self.cfg.peristalsis_period_s
+        self._wave: tuple[np.ndarray, np.ndarray] | None = None
 
     def centerline(self, s_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Point (m), unit tangent and unit outward normal (towards the greater curvature) at arc ``s``."""
@@ -188,10 +189,12 @@ class Stomach(Anatomy):
 
     def wall_displacement_m(self, t_s: float) -> np.ndarray:
         c = self.cfg
-        a = self.arrays
-        phase = 2.0 * math.pi * t_s / c.peristalsis_period_s - 2.0 * math.pi * a["arc_mm"] / c.peristalsis_wavelength_mm
-        amp = c.peristalsis_scale * c.peristalsis_amplitude_mm * 1e-3
-        return amp * np.abs(np.cos(a["angle"])) * np.sin(phase)
+        if self._wave is None:  # per-patch amplitude and phase lag, computed once (hot path: every substep)
+            a = self.arrays
+            amp = c.peristalsis_scale * c.peristalsis_amplitude_mm * 1e-3 * np.abs(np.cos(a["angle"]))
+            self._wave = (amp, 2.0 * math.pi * a["arc_mm"] / c.peristalsis_wavelength_mm)
+        amp, lag = self._wave
+        return amp * np.sin(2.0 * math.pi * t_s / c.peristalsis_period_s - lag)
 
     @property
     def green_zones(self) -> tuple[GreenZone, ...]:

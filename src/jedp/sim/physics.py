@@ -96,6 +96,7 @@ class EndoscopePhysics:
         self.insertion_mm = 0.0
         # Set-points the servos track: they slew towards the command at the motors' top speed.
         self.setpoint_mm = np.zeros(5)
+        self._slewing = False
         dt = self.sim_cfg.timestep_s
         self._max_slew_mm = dt * np.array([robot.cable_speed_mm_s] * 4 + [robot.insertion_speed_mm_s])
         self.time_offset_s = 0.0
@@ -173,6 +174,7 @@ class EndoscopePhysics:
         self.pulls_mm[:] = state.pulls_mm
         self.insertion_mm = state.insertion_mm
         self.setpoint_mm[:] = state.setpoint_mm
+        self._slewing = True
         self.time_offset_s = state.time_offset_s
         self.tip_path_mm = state.tip_path_mm
         for w, n in zip(d.warning, state.warnings, strict=True):
@@ -188,6 +190,7 @@ class EndoscopePhysics:
         cfg = self.robot_cfg
         self.pulls_mm[:] = np.clip(pulls_mm, 0.0, cfg.cable_max_mm)
         self.insertion_mm = float(np.clip(insertion_mm, 0.0, cfg.insertion_max_mm))
+        self._slewing = True
 
     @property
     def actuation_mm(self) -> np.ndarray:
@@ -201,10 +204,12 @@ class EndoscopePhysics:
         d.ctrl[self.insertion_actuator] = sp[4] * 1e-3
 
     def _slew(self) -> None:
+        if not self._slewing:
+            return
         err = self.actuation_mm - self.setpoint_mm
-        if err.any():
-            self.setpoint_mm += np.clip(err, -self._max_slew_mm, self._max_slew_mm)
-            self._apply_setpoint()
+        self.setpoint_mm += np.clip(err, -self._max_slew_mm, self._max_slew_mm)
+        self._apply_setpoint()
+        self._slewing = bool((np.abs(err) > self._max_slew_mm).any())
 
     # ---------------------------------------------------------------- time
     @property
