@@ -25,7 +25,14 @@ from jedp.train import TrainConfig, train
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=16384)
-    ap.add_argument("--n-envs", type=int, default=os.cpu_count() or 1)
+    cores = os.cpu_count() or 1
+    ap.add_argument(
+        "--n-envs",
+        type=int,
+        nargs="+",
+        default=[cores, 2 * cores],
+        help="worker counts to time (default: the cores, which is `jedp train`'s default, and twice that)",
+    )
     ap.add_argument("--out", default="benchmarks/results/train_throughput.md")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="jedp_bench_"))
@@ -47,18 +54,23 @@ def main() -> None:
         "# Training throughput (env steps/s including PPO updates)",
         "",
         f"Machine: {platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
-        f"MuJoCo {mujoco.__version__}. {args.n_envs} SubprocVecEnv workers, {args.steps} steps per method, "
+        f"MuJoCo {mujoco.__version__}. SubprocVecEnv, {args.steps} steps per run, one torch thread, "
         "JEDP/Stomach-v0, hyperparameters jedp/data/ppo.yml (n_steps 512/env, 10 epochs, batch 256).",
         "Command: `python benchmarks/train_throughput.py"
         + (f" --steps {args.steps}" if args.steps != 16384 else "")
         + "`",
         "",
-        "| method | steps | wall s | steps/s | target |",
-        "|---|---|---|---|---|",
-        *[f"| {m} | {n} | {w:.1f} | {r:.0f} | >= {target[m]} |" for m, n, w, r in rows],
+        "| method | workers | steps | wall s | steps/s | target |",
+        "|---|---|---|---|---|---|",
+        *[f"| {m} | {k} | {n} | {w:.1f} | {r:.0f} | >= {target[m]} |" for m, k, n, w, r in rows],
         "",
-        f"Ratio PPO-RL / JEDP-RL: {rows[0][3] / rows[1][3]:.2f} (JEDP-RL runs 5 probes + 1 return move of "
-        "20 ms each per RL step: 36 MuJoCo steps instead of 12).",
+        *[
+            f"Ratio PPO-RL / JEDP-RL with {rows[i][1]} workers: {rows[i][4] / rows[i + 1][4]:.2f}."
+            for i in range(0, len(rows), 2)
+        ],
+        "JEDP-RL runs 5 probes + 1 return move of 20 ms each per RL step (36 MuJoCo steps instead of 12).",
+        "With one worker per core the main process's policy forward pass (~0.3 ms) leaves the cores idle;",
+        "two workers per core hide it.",
     ]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text("\n".join(lines) + "\n")

@@ -179,7 +179,9 @@ def train(
     )
     from jedp.train.hyperparams import load_hyperparams
 
-    torch.set_num_threads(max(1, os.cpu_count() or 1))
+    # One intra-op thread: the policy is small, and idle OpenMP threads spin on the cores the env workers need
+    # (2 threads made rollouts ~25 % slower on 2 cores).
+    torch.set_num_threads(1)
     if resume is not None:
         run_dir = Path(resume)
         if not (run_dir / "config.yaml").exists():
