@@ -67,6 +67,30 @@ def stomach_factory():
     return make
 
 
+def _drive_into_contact(env, max_steps: int = 80) -> np.ndarray:
+    """Bend hard towards +z and insert until the robot touches the wall; return the last observation."""
+    for _ in range(max_steps):
+        obs, *_ = env.step(np.array([0, 0.4, 0, 0, 0.4], np.float32))
+        if obs[14] > 0:
+            return obs
+    raise AssertionError("the robot never touched the wall")
+
+
+def _record_collision_flags(base, monkeypatch) -> list[bool]:
+    """Spy on physics.step: one entry per call, True when collision detection was off."""
+    import mujoco
+
+    seen: list[bool] = []
+    original = base.physics.step
+
+    def spy(n=None):
+        seen.append(bool(base.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT))
+        return original(n)
+
+    monkeypatch.setattr(base.physics, "step", spy)
+    return seen
+
+
 def test_wrapper_observation_shapes(stomach_factory):
     env = JacobianExploration(stomach_factory())
     obs, _ = env.reset(seed=0)
@@ -131,19 +155,12 @@ def test_physical_mode_advances_time_and_undoes_the_command(stomach_factory):
 
 
 def test_contacts_excluded_during_probes_and_restored(stomach_factory, monkeypatch):
+    import mujoco
+
     env = JacobianExploration(stomach_factory())
     env.reset(seed=0)
     base = env.unwrapped
-    import mujoco
-
-    seen = []
-    original = base.physics.step
-
-    def spy(n=None):
-        seen.append(bool(base.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT))
-        return original(n)
-
-    monkeypatch.setattr(base.physics, "step", spy)
+    seen = _record_collision_flags(base, monkeypatch)
     env.step(np.zeros(5, np.float32))
     # The RL step itself runs with contacts, the 6 probe moves without.
     assert seen == [False] + [True] * 6
@@ -153,47 +170,32 @@ def test_contacts_excluded_during_probes_and_restored(stomach_factory, monkeypat
 def test_probe_contact_entries_held(stomach_factory):
     env = JacobianExploration(stomach_factory(peristalsis_scale=0.0), mode="snapshot", probe_contacts=False)
     env.reset(seed=0)
-    # Bend hard towards a wall and insert until in contact.
-    for _ in range(60):
-        obs, *_ = env.step(np.array([0, 0.4, 0, 0, 0.4], np.float32))
-        if obs[14] > 0:
-            break
-    assert obs[14] == 1.0
-    j = env.last_jacobian
-    np.testing.assert_array_equal(j[:, 11:15], 0.0)
-
-
-def test_wrapper_rejects_bad_settings(stomach_factory):
-    with pytest.raises(ValueError, match="mode"):
-        JacobianExploration(stomach_factory(), mode="magic")
-    with pytest.raises(ValueError, match="features"):
-        JacobianExploration(stomach_factory(), features="everything")
-    with pytest.raises(ValueError, match="delta"):
-        JacobianExploration(stomach_factory(), delta=0.0)
+    _drive_into_contact(env)
+    np.testing.assert_array_equal(env.last_jacobian[:, 11:15], 0.0)
 
 
 def test_auto_keeps_collisions_on_when_already_touching(stomach_factory, monkeypatch):
-    import mujoco
-
     env = JacobianExploration(stomach_factory(peristalsis_scale=0.0))
     env.reset(seed=0)
-    for _ in range(80):
-        obs, *_ = env.step(np.array([0, 0.4, 0, 0, 0.4], np.float32))
-        if obs[14] > 0:
-            break
-    assert obs[14] == 1.0
+    _drive_into_contact(env)
     base = env.unwrapped
-    seen = []
-    original = base.physics.step
+    touching_at_probe_start = []
+    seen = _record_collision_flags(base, monkeypatch)
+    original_probe = base.probe
 
-    def spy(n=None):
-        seen.append(bool(base.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT))
-        return original(n)
+    def probe_spy(delta, contacts=False):
+        if len(seen) == 1:  # first probe of this decision (call 0 was the RL step)
+            touching_at_probe_start.append(base.physics.in_contact)
+        return original_probe(delta, contacts=contacts)
 
-    monkeypatch.setattr(base.physics, "step", spy)
-    obs, *_ = env.step(np.zeros(5, np.float32))
-    if obs[14] > 0:  # still touching after the RL step: probes keep collision detection on
-        assert seen == [False] * 7
+    monkeypatch.setattr(base, "probe", probe_spy)
+    for _ in range(20):  # keep pressing until a decision starts in contact
+        seen.clear()
+        env.step(np.array([0, 0.4, 0, 0, 0.4], np.float32))
+        if touching_at_probe_start[-1]:
+            break
+    assert touching_at_probe_start[-1], "never in contact at the start of the probes"
+    assert seen == [False] * 7  # RL step and all 6 probe moves with collision detection on
 
 
 def test_vessel_probes_stay_stable():

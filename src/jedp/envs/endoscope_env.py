@@ -384,17 +384,14 @@ def _ensure_headless_gl() -> None:
 
 def make_anatomy(anatomy: str, *, peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None) -> Anatomy:
     """An anatomy by name with the two knobs the study varies."""
-    if anatomy == "stomach":
-        cfg = StomachConfig(peristalsis_scale=peristalsis_scale)
-        if tissue_young_modulus is not None:
-            cfg = replace(cfg, tissue=replace(cfg.tissue, young_modulus=tissue_young_modulus))
-        return Stomach(cfg)
-    if anatomy == "vessel":
-        cfg = VesselConfig(peristalsis_scale=peristalsis_scale)
-        if tissue_young_modulus is not None:
-            cfg = replace(cfg, tissue=replace(cfg.tissue, young_modulus=tissue_young_modulus))
-        return Vessel(cfg)
-    raise ValueError(f"unknown anatomy {anatomy!r}; expected 'stomach' or 'vessel'")
+    kinds = {"stomach": (Stomach, StomachConfig), "vessel": (Vessel, VesselConfig)}
+    if anatomy not in kinds:
+        raise ValueError(f"unknown anatomy {anatomy!r}; expected 'stomach' or 'vessel'")
+    cls, cfg_cls = kinds[anatomy]
+    cfg = cfg_cls(peristalsis_scale=peristalsis_scale)
+    if tissue_young_modulus is not None:
+        cfg = replace(cfg, tissue=replace(cfg.tissue, young_modulus=tissue_young_modulus))
+    return cls(cfg)
 
 
 #: Insertion range laid out for each anatomy (the vessel's targets lie deeper).
