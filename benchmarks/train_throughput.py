@@ -38,15 +38,15 @@ def main() -> None:
     tmp = Path(tempfile.mkdtemp(prefix="jedp_bench_"))
     rows = []
     try:
-        for method in ("ppo", "jedp"):
-            run = train(
-                TrainConfig(method=method, steps=args.steps, n_envs=args.n_envs, out=str(tmp), checkpoint_every=10**9),
-                progress_bar=False,
-                argv=["benchmark"],
-            )
-            s = json.loads((run / "summary.json").read_text())
-            rows.append((method, s["num_timesteps"], s["wall_s_this_session"], s["steps_per_s_this_session"]))
-            print(f"{method}: {s['steps_per_s_this_session']} steps/s")
+        for n_envs in args.n_envs:
+            for method in ("ppo", "jedp"):
+                cfg = TrainConfig(method=method, steps=args.steps, n_envs=n_envs, out=str(tmp), checkpoint_every=10**9)
+                run = train(cfg, progress_bar=False, argv=["benchmark"])
+                s = json.loads((run / "summary.json").read_text())
+                rows.append(
+                    (method, n_envs, s["num_timesteps"], s["wall_s_this_session"], s["steps_per_s_this_session"])
+                )
+                print(f"{method} x{n_envs}: {s['steps_per_s_this_session']} steps/s")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     target = {"ppo": 600, "jedp": 200}
@@ -55,10 +55,8 @@ def main() -> None:
         "",
         f"Machine: {platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
         f"MuJoCo {mujoco.__version__}. SubprocVecEnv, {args.steps} steps per run, one torch thread, "
-        "JEDP/Stomach-v0, hyperparameters jedp/data/ppo.yml (n_steps 512/env, 10 epochs, batch 256).",
-        "Command: `python benchmarks/train_throughput.py"
-        + (f" --steps {args.steps}" if args.steps != 16384 else "")
-        + "`",
+        "JEDP/Stomach-v0, hyperparameters jedp/data/ppo.yml (n_steps 512 per env, 10 epochs, batch 256).",
+        "Command: `python benchmarks/train_throughput.py`",
         "",
         "| method | workers | steps | wall s | steps/s | target |",
         "|---|---|---|---|---|---|",
