@@ -203,7 +203,7 @@ class EndoscopeEnv(gym.Env):
         return obs, self._info(success=False, unstable=False, terms={})
 
     def step(self, action):
-        delta = self._check_action(action)
+        delta = self._check_action(action, clip=True) * self.action_gains_mm
         phys = self.physics
         path_before = phys.tip_path_mm
         prev_d = self._distance
@@ -268,15 +268,14 @@ class EndoscopeEnv(gym.Env):
         return self._observe()
 
     # ------------------------------------------------------------ helpers
-    def _check_action(self, action, clip: bool = True) -> np.ndarray:
+    def _check_action(self, action, clip: bool) -> np.ndarray:
+        """Validate an action (shape, finiteness) and optionally clip it to the box; action units."""
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (ACT_DIM,):
             raise ValueError(f"action must have shape ({ACT_DIM},), got {np.shape(action)}")
         if not np.isfinite(a).all():
             raise ValueError(f"action must be finite, got {a.tolist()} (NaN/inf in the policy output?)")
-        if clip:
-            a = np.clip(a, -ACTION_LIMIT, ACTION_LIMIT)
-        return a * self.action_gains_mm if clip else a
+        return np.clip(a, -ACTION_LIMIT, ACTION_LIMIT) if clip else a
 
     def _distance_to_target(self) -> float:
         return float(np.linalg.norm(self.physics.tip_pos_mm - self._target))

@@ -80,7 +80,7 @@ def run_sequence(
             env,
             policy,
             target_index=k % n,
-            seed=seed + k if k == 0 else None,
+            seed=seed if k == 0 else None,
             max_steps=total_steps - used,
             record_tip=k < record_tips,
         )
@@ -108,7 +108,7 @@ def jacobian_controller(env: gym.Env, gain: float = 0.8) -> Policy:
     J is estimated with the same exploratory moves as JEDP-RL (snapshot mode, tip features), so this
     is what the Jacobian alone buys without learning.
     """
-    from jedp.jacobian import JacobianExploration
+    from jedp.jacobian import JacobianExploration, estimate_jacobian
 
     probe = JacobianExploration(env, mode="snapshot", features="tip")
     base = env.unwrapped
@@ -117,8 +117,6 @@ def jacobian_controller(env: gym.Env, gain: float = 0.8) -> Policy:
         d_obs, _, ok = probe.probe_observation_changes(base.observation())
         if not ok:
             return np.zeros(5, np.float32)
-        from jedp.jacobian import estimate_jacobian
-
         jac = estimate_jacobian(probe.d_actions, d_obs, 0.0)  # 5 x 3: do = J^T da
         err = base.target_mm - base.physics.tip_pos_mm
         da = np.linalg.pinv(jac.T, rcond=1e-3) @ err
