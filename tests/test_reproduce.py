@@ -13,16 +13,16 @@ import pytest
 CLAIM_KEYS = {"claim", "paper", "ours", "verdict"}
 
 
+def reproduce(out, budget: str = "smoke", timeout: int = 1500) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "jedp.cli.main", "reproduce", "--budget", budget, "--out", str(out)]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+
+
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory):
     out = tmp_path_factory.mktemp("study")
     t0 = time.time()
-    proc = subprocess.run(
-        [sys.executable, "-m", "jedp.cli.main", "reproduce", "--budget", "smoke", "--out", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=1500,
-    )
+    proc = reproduce(out, timeout=1500)
     assert proc.returncode == 0, proc.stderr[-4000:]
     return out, time.time() - t0
 
@@ -84,21 +84,11 @@ def test_rerun_reuses_finished_work(smoke):
     out, first = smoke
     state = json.loads((out / "state.json").read_text())
     t0 = time.time()
-    proc = subprocess.run(
-        [sys.executable, "-m", "jedp.cli.main", "reproduce", "--budget", "smoke", "--out", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
+    proc = reproduce(out, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     again = json.loads((out / "state.json").read_text())
     assert again["runs"] == state["runs"]  # no run was trained again
     assert again["evals"] == state["evals"]
     assert time.time() - t0 < first
-    proc = subprocess.run(
-        [sys.executable, "-m", "jedp.cli.main", "reproduce", "--budget", "quick", "--out", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    proc = reproduce(out, "quick", timeout=120)
     assert proc.returncode == 2 and "holds a study" in proc.stderr

@@ -135,30 +135,21 @@ def test_convergence_detection_on_a_synthetic_curve():
 
 
 def test_finetune_loads_and_rejects_mismatched_observations(runs, tmp_path):
-    run = train(
-        TrainConfig(
-            method="ppo",
+    def finetune(method: str) -> Path:
+        cfg = TrainConfig(
+            method=method,
             env_id="JEDP/Vessel-v0",
             steps=512,
             n_envs=1,
             out=str(tmp_path),
             finetune_from=str(runs["ppo"]),
-        ),
-        progress_bar=False,
-    )
+        )
+        return train(cfg, progress_bar=False)
+
+    run = finetune("ppo")
     assert json.loads((run / "summary.json").read_text())["num_timesteps"] >= 512
     with pytest.raises(ValueError, match="trained with --method ppo"):
-        train(
-            TrainConfig(
-                method="jedp",
-                env_id="JEDP/Vessel-v0",
-                steps=512,
-                n_envs=1,
-                out=str(tmp_path),
-                finetune_from=str(runs["ppo"]),
-            ),
-            progress_bar=False,
-        )
+        finetune("jedp")
     from jedp.train.runner import check_observation_compatible
 
     with pytest.raises(ValueError, match=r"expects 15-D observations .* gives 90-D"):

@@ -155,20 +155,19 @@ def reproduce(budget: str = "quick", seeds: int = 1, out: Path = Path("reports/s
     t0 = time.time()
     runs_dir = out / "runs"
     n_envs = os.cpu_count() or 1
+
+    def run_cfg(method: str, seed: int, **kw: Any) -> TrainConfig:
+        return TrainConfig(
+            method=method, seed=seed, n_envs=n_envs, out=str(runs_dir), checkpoint_every=b.checkpoint_every, **kw
+        )
+
     results: dict[str, Any] = {"seeds": []}
     try:
         for seed in range(seeds):
             per: dict[str, Any] = {"seed": seed, "runs": {}, "table1": {}, "table2": {}, "vessel": {}}
+
             for m in METHODS:
-                cfg = TrainConfig(
-                    method=m,
-                    env_id=STOMACH,
-                    steps=b.train_steps,
-                    seed=seed,
-                    n_envs=n_envs,
-                    out=str(runs_dir),
-                    checkpoint_every=b.checkpoint_every,
-                )
+                cfg = run_cfg(m, seed, env_id=STOMACH, steps=b.train_steps)
                 per["runs"][m] = str(_train_stage(study, f"stomach_{m}_s{seed}", cfg, progress))
             for m in METHODS:
                 run = Path(per["runs"][m])
@@ -191,14 +190,11 @@ def reproduce(budget: str = "quick", seeds: int = 1, out: Path = Path("reports/s
                 zs = _eval_stage(
                     study, f"vessel_zeroshot_{m}_s{seed}", run, progress, env_id=VESSEL, target_list="B", **common
                 )
-                ft_cfg = TrainConfig(
-                    method=m,
+                ft_cfg = run_cfg(
+                    m,
+                    seed,
                     env_id=VESSEL,
                     steps=b.finetune_steps,
-                    seed=seed,
-                    n_envs=n_envs,
-                    out=str(runs_dir),
-                    checkpoint_every=b.checkpoint_every,
                     env_kwargs={"target_list": "A"},
                     finetune_from=str(run),
                 )
