@@ -405,6 +405,7 @@ def make_anatomy_env(
     robot: RobotConfig | None = None,
     **kwargs: Any,
 ) -> EndoscopeEnv:
+    """An env for a named anatomy, with the robot's insertion range laid out for it."""
     robot = robot or RobotConfig(insertion_max_mm=INSERTION_MAX_MM[anatomy])
     return EndoscopeEnv(
         make_anatomy(anatomy, peristalsis_scale=peristalsis_scale, tissue_young_modulus=tissue_young_modulus),
@@ -413,23 +414,26 @@ def make_anatomy_env(
     )
 
 
-class StomachEnv(EndoscopeEnv):
+class _NamedAnatomyEnv(EndoscopeEnv):
+    """A registered env: ``EndoscopeEnv`` with the anatomy given by name (``anatomy_name``)."""
+
+    anatomy_name: str = ""
+
+    def __init__(self, peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None, **kwargs: Any):
+        kwargs.setdefault("robot", RobotConfig(insertion_max_mm=INSERTION_MAX_MM[self.anatomy_name]))
+        anatomy = make_anatomy(
+            self.anatomy_name, peristalsis_scale=peristalsis_scale, tissue_young_modulus=tissue_young_modulus
+        )
+        super().__init__(anatomy, **kwargs)
+
+
+class StomachEnv(_NamedAnatomyEnv):
     """``JEDP/Stomach-v0``: a peristaltic stomach (see ``EndoscopeEnv`` and ``jedp.sim.anatomy.Stomach``)."""
 
-    def __init__(self, peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None, **kwargs: Any):
-        kwargs.setdefault("robot", RobotConfig(insertion_max_mm=INSERTION_MAX_MM["stomach"]))
-        super().__init__(
-            make_anatomy("stomach", peristalsis_scale=peristalsis_scale, tissue_young_modulus=tissue_young_modulus),
-            **kwargs,
-        )
+    anatomy_name = "stomach"
 
 
-class VesselEnv(EndoscopeEnv):
+class VesselEnv(_NamedAnatomyEnv):
     """``JEDP/Vessel-v0``: a bifurcated vessel with pulsatile flow (see ``jedp.sim.anatomy.Vessel``)."""
 
-    def __init__(self, peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None, **kwargs: Any):
-        kwargs.setdefault("robot", RobotConfig(insertion_max_mm=INSERTION_MAX_MM["vessel"]))
-        super().__init__(
-            make_anatomy("vessel", peristalsis_scale=peristalsis_scale, tissue_young_modulus=tissue_young_modulus),
-            **kwargs,
-        )
+    anatomy_name = "vessel"

@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from jedp.report.study_report import METHODS
 from jedp.train.runner import TrainConfig
 
 
@@ -44,8 +45,6 @@ BUDGETS = {
     "quick": Budget(80_000, 40_000, 10_000, 20_000, 100, (360, 480)),
     "paper": Budget(1_500_000, 300_000, 10_000, 50_000, 150, (480, 640)),
 }
-METHODS = ("ppo", "jedp")
-LABEL = {"ppo": "PPO-RL", "jedp": "JEDP-RL"}
 STOMACH, VESSEL = "JEDP/Stomach-v0", "JEDP/Vessel-v0"
 #: Table II conditions (evaluated on targetlist_B). "Altered tissue": stomach wall at half its stiffness.
 TABLE2 = {

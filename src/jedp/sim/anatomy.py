@@ -77,6 +77,17 @@ class Anatomy(ABC):
         """Branch label of a point (None for anatomies without branches)."""
         return None
 
+    def add_green_zone_sites(self, spec: mujoco.MjSpec, alpha: float) -> None:
+        """Translucent spheres showing the green zones (site group 3: drawn by the env's renderer only)."""
+        for zone in self.green_zones:
+            spec.worldbody.add_site(
+                name="green_zone" if zone.branch is None else f"green_zone_{zone.branch}",
+                pos=np.asarray(zone.center_mm) * 1e-3,
+                size=[zone.radius_mm * 1e-3, 0, 0],
+                rgba=[0.1, 0.8, 0.2, alpha],
+                group=3,
+            )
+
 
 @dataclass(frozen=True)
 class StomachConfig:
@@ -178,14 +189,7 @@ class Stomach(Anatomy):
                 arc_mm=s,
                 spacing_mm=spacing,
             )
-        for zone in self.green_zones:
-            spec.worldbody.add_site(
-                name="green_zone",
-                pos=np.asarray(zone.center_mm) * 1e-3,
-                size=[zone.radius_mm * 1e-3, 0, 0],
-                rgba=[0.1, 0.8, 0.2, 0.12],
-                group=3,
-            )
+        self.add_green_zone_sites(spec, alpha=0.12)
 
     def wall_displacement_m(self, t_s: float) -> np.ndarray:
         c = self.cfg
@@ -328,14 +332,7 @@ class Vessel(Anatomy):
             friction=[0.1, 0.005, 0.0001],
             rgba=[0.7, 0.2, 0.2, 0.6],
         )
-        for zone in self.green_zones:
-            spec.worldbody.add_site(
-                name=f"green_zone_{zone.branch}",
-                pos=np.asarray(zone.center_mm) * 1e-3,
-                size=[zone.radius_mm * 1e-3, 0, 0],
-                rgba=[0.1, 0.8, 0.2, 0.15],
-                group=3,
-            )
+        self.add_green_zone_sites(spec, alpha=0.15)
 
     def pulse(self, t_s: float) -> float:
         """Cardiac waveform in [0, 1]."""
