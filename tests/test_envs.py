@@ -7,6 +7,7 @@ import warnings
 
 import gymnasium as gym
 import mujoco
+import mujoco.rollout
 import numpy as np
 import pytest
 
@@ -203,15 +204,16 @@ def test_unstable_probe_is_reported(stomach, mujoco_warnings):
 # ---------------------------------------------------------------- probe and snapshots
 @pytest.fixture
 def record_disableflags(monkeypatch):
-    """Record ``model.opt.disableflags`` at every ``mj_step`` (the physics calls it through the module)."""
+    """Record ``model.opt.disableflags`` for every MuJoCo substep (the physics runs a control period's
+    substeps as one ``mujoco.rollout`` call, so each call stands for ``nstep`` substeps)."""
     seen: list[int] = []
-    original = mujoco.mj_step
+    original = mujoco.rollout.Rollout.rollout
 
-    def spy(m, d, *args):
-        seen.append(int(m.opt.disableflags))
-        original(m, d, *args)
+    def spy(self, model, data, *args, nstep, **kwargs):
+        seen.extend([int(model[0].opt.disableflags)] * nstep)
+        return original(self, model, data, *args, nstep=nstep, **kwargs)
 
-    monkeypatch.setattr(mujoco, "mj_step", spy)
+    monkeypatch.setattr(mujoco.rollout.Rollout, "rollout", spy)
     return seen
 
 
@@ -252,10 +254,10 @@ def test_probe_restores_flags_when_step_raises(stomach_still, monkeypatch):
     env.reset(seed=0)
     before = int(env.model.opt.disableflags)
 
-    def boom(m, d, *args):
+    def boom(*args, **kwargs):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(mujoco, "mj_step", boom)
+    monkeypatch.setattr(mujoco.rollout.Rollout, "rollout", boom)
     with pytest.raises(RuntimeError, match="boom"):
         env.probe(np.zeros(5))
     assert env.model.opt.disableflags == before

@@ -103,6 +103,7 @@ def cmd_train(args) -> int:
             env_kwargs=_env_kwargs(args),
             jacobian={"delta": args.delta, "ridge": args.ridge, "mode": args.jacobian_mode, "features": args.features},
             finetune_from=args.finetune,
+            vec_env=args.vec_env,
             **kw,
         )
         run = train(cfg, progress_bar=not args.no_progress)
@@ -175,6 +176,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: CPU count)")
+    tr.add_argument(
+        "--vec-env",
+        choices=["auto", "thread", "subproc", "dummy"],
+        default="auto",
+        help="how the envs run in parallel: threads of this process (auto when --n-envs > 1; MuJoCo releases "
+        "the GIL), SB3's SubprocVecEnv, or sequentially",
+    )
     tr.add_argument("--out", default="runs")
     tr.add_argument("--hyperparams", default=None, help="rl-zoo3-style YAML (default: jedp/data/ppo.yml)")
     tr.add_argument("--checkpoint-every", type=int, default=20_000)

@@ -282,16 +282,16 @@ class EndoscopeEnv(gym.Env):
 
     def _observe(self) -> np.ndarray:
         p = self.physics
-        obs = np.concatenate(
-            [
-                p.tip_pos_mm - self._target,
-                p.tip_vel_mm_s,
-                p.actuation_mm,
-                p.contact_force_n,
-                [1.0 if p.in_contact else 0.0],
-            ]
-        ).astype(np.float32)
-        obs = np.clip(np.nan_to_num(obs, nan=0.0, posinf=0.0, neginf=0.0), _OBS_LOW, _OBS_HIGH)
+        obs = np.empty(OBS_DIM, np.float32)
+        obs[0:3] = p.tip_pos_mm - self._target
+        obs[3:6] = p.tip_vel_mm_s
+        obs[6:10] = p.pulls_mm
+        obs[10] = p.insertion_mm
+        obs[11:14] = p.contact_force_n
+        obs[14] = 1.0 if p.in_contact else 0.0
+        if not np.isfinite(obs).all():
+            np.nan_to_num(obs, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        np.clip(obs, _OBS_LOW, _OBS_HIGH, out=obs)
         self._last_obs = obs
         return obs.copy()
 

@@ -61,12 +61,24 @@ class Anatomy(ABC):
         """Add walls, guide tube and decoration to ``spec``; fill ``self.patches``."""
 
     @abstractmethod
-    def wall_displacement_m(self, t_s: float) -> np.ndarray:
-        """Prescribed inward rest displacement of every wall patch at time ``t_s`` (m)."""
+    def wall_displacement_m(self, t_s: float | np.ndarray) -> np.ndarray:
+        """Prescribed inward rest displacement of every wall patch at time ``t_s`` (m).
 
-    def link_forces_n(self, t_s: float, link_pos_m: np.ndarray) -> np.ndarray | None:
-        """External force (N, world frame) on each robot link, or None when the anatomy exerts none."""
+        A scalar time gives one value per patch; an array of ``n`` times gives ``(n, n_patches)`` (the
+        physics plans a whole control period of wall motion in one call).
+        """
+
+    def link_forces_n(self, t_s: float | np.ndarray, link_pos_m: np.ndarray) -> np.ndarray | None:
+        """External force (N, world frame) on each robot link, or None when the anatomy exerts none.
+
+        ``(n_links, 3)`` for a scalar time, ``(n, n_links, 3)`` for an array of ``n`` times.
+        """
         return None
+
+    @property
+    def exerts_link_forces(self) -> bool:
+        """Whether ``link_forces_n`` can return forces (lets the physics skip the call every substep)."""
+        return type(self).link_forces_n is not Anatomy.link_forces_n
 
     @property
     @abstractmethod
@@ -191,14 +203,15 @@ class Stomach(Anatomy):
             )
         self.add_green_zone_sites(spec, alpha=0.12)
 
-    def wall_displacement_m(self, t_s: float) -> np.ndarray:
+    def wall_displacement_m(self, t_s: float | np.ndarray) -> np.ndarray:
         c = self.cfg
         if self._wave is None:  # per-patch amplitude and phase lag, computed once (hot path: every substep)
             a = self.arrays
             amp = c.peristalsis_scale * c.peristalsis_amplitude_mm * 1e-3 * np.abs(np.cos(a["angle"]))
             self._wave = (amp, 2.0 * math.pi * a["arc_mm"] / c.peristalsis_wavelength_mm)
         amp, lag = self._wave
-        return amp * np.sin(2.0 * math.pi * t_s / c.peristalsis_period_s - lag)
+        t = np.asarray(t_s, dtype=float)[..., None]
+        return amp * np.sin(2.0 * math.pi * t / c.peristalsis_period_s - lag)
 
     @property
     def green_zones(self) -> tuple[GreenZone, ...]:
@@ -334,21 +347,22 @@ class Vessel(Anatomy):
         )
         self.add_green_zone_sites(spec, alpha=0.15)
 
-    def pulse(self, t_s: float) -> float:
+    def pulse(self, t_s: float | np.ndarray) -> float | np.ndarray:
         """Cardiac waveform in [0, 1]."""
-        return 0.5 * (1.0 + math.sin(2.0 * math.pi * self.cfg.heart_rate_hz * t_s))
+        return 0.5 * (1.0 + np.sin(2.0 * math.pi * self.cfg.heart_rate_hz * np.asarray(t_s, dtype=float)))
 
-    def wall_displacement_m(self, t_s: float) -> np.ndarray:
+    def wall_displacement_m(self, t_s: float | np.ndarray) -> np.ndarray:
         c = self.cfg
-        d = -c.peristalsis_scale * c.pulsation_amplitude_mm * 1e-3 * self.pulse(t_s)
-        return np.full(len(self.patches.joint_names), d)
+        d = -c.peristalsis_scale * c.pulsation_amplitude_mm * 1e-3 * np.asarray(self.pulse(t_s))[..., None]
+        return d * np.ones(len(self.patches.joint_names))
 
-    def link_forces_n(self, t_s: float, link_pos_m: np.ndarray) -> np.ndarray | None:
+    def link_forces_n(self, t_s: float | np.ndarray, link_pos_m: np.ndarray) -> np.ndarray | None:
         c = self.cfg
         if c.peristalsis_scale == 0 or c.flow_speed_m_s == 0:
             return None
-        v = c.flow_speed_m_s * (1.0 + 0.6 * math.sin(2.0 * math.pi * c.heart_rate_hz * t_s))
-        magnitude = c.peristalsis_scale * 0.5 * c.blood_density * c.drag_coefficient * self.link_area_m2 * v * abs(v)
+        t = np.asarray(t_s, dtype=float)[..., None, None]
+        v = c.flow_speed_m_s * (1.0 + 0.6 * np.sin(2.0 * math.pi * c.heart_rate_hz * t))
+        magnitude = c.peristalsis_scale * 0.5 * c.blood_density * c.drag_coefficient * self.link_area_m2 * v * np.abs(v)
         dirs = np.tile(np.array([1.0, 0.0, 0.0]), (len(link_pos_m), 1))
         past = link_pos_m[:, 0] > self.bifurcation_m[0]
         dirs[past & (link_pos_m[:, 2] >= 0)] = self.branch_dirs["upper"]

@@ -14,17 +14,18 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 
 import mujoco
+import mujoco.rollout
 import numpy as np
 
 from jedp.sim.anatomy import Anatomy
 from jedp.sim.robot import RobotConfig, add_robot, cable_targets
 
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
-_DIVERGENCE_WARNINGS = (
-    mujoco.mjtWarning.mjWARN_BADQACC,
-    mujoco.mjtWarning.mjWARN_BADQPOS,
-    mujoco.mjtWarning.mjWARN_BADQVEL,
-)
+_FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
+# What the open-loop substep controls set: servo controls and generalized forces (wall motion), plus
+# Cartesian forces on the links for anatomies that push on them (blood flow).
+_CONTROLS = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
+_CONTROLS_XFRC = _CONTROLS | mujoco.mjtState.mjSTATE_XFRC_APPLIED
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,12 @@ class EndoscopePhysics:
         wall_joints = [m.joint(n).id for n in anatomy.patches.joint_names]
         self.wall_qpos = m.jnt_qposadr[wall_joints]
         self.wall_dof = m.jnt_dofadr[wall_joints]
+        # The anatomy is built before the robot, so its patch dofs are one block: writing the wall loads
+        # through a slice view is a single copy per substep (the hot path).
+        first = int(self.wall_dof[0])
+        if not np.array_equal(self.wall_dof, np.arange(first, first + len(self.wall_dof))):
+            raise RuntimeError("the wall patches' dofs must be contiguous (build the anatomy before the robot)")
+        self._wall_dofs = slice(first, first + len(self.wall_dof))
         self.wall_k = np.asarray(anatomy.patches.stiffness)
         self._sens = {
             n: (m.sensor_adr[m.sensor(n).id], m.sensor_dim[m.sensor(n).id]) for n in ("tip_pos", "tip_vel", "contact")
@@ -102,6 +109,13 @@ class EndoscopePhysics:
         self.time_offset_s = 0.0
         self.tip_path_mm = 0.0
         self.unstable_reason: str | None = None
+        # A control period runs as one open-loop ``mujoco.rollout`` call on the calling thread: the GIL is
+        # released for all its substeps (ThreadVecEnv steps envs in parallel) and no Python runs between them.
+        self._rollout = mujoco.rollout.Rollout(nthread=0)
+        self._control_spec = int(_CONTROLS_XFRC if anatomy.exerts_link_forces else _CONTROLS)
+        self._ncontrol = mujoco.mj_stateSize(m, self._control_spec)
+        self._nstate = mujoco.mj_stateSize(m, _FULL)
+        self._tip_sensor = slice(self._sens["tip_pos"][0], self._sens["tip_pos"][0] + 3)
         self.reset()
 
     # ---------------------------------------------------------------- build
@@ -165,7 +179,7 @@ class EndoscopePhysics:
             self.setpoint_mm.copy(),
             self.time_offset_s,
             self.tip_path_mm,
-            np.array([w.number for w in d.warning]),
+            d.warning.number.copy(),
         )
 
     def restore_state(self, state: PhysicsState) -> None:
@@ -177,8 +191,7 @@ class EndoscopePhysics:
         self._slewing = True
         self.time_offset_s = state.time_offset_s
         self.tip_path_mm = state.tip_path_mm
-        for w, n in zip(d.warning, state.warnings, strict=True):
-            w.number = int(n)
+        d.warning.number[:] = state.warnings
         mujoco.mj_forward(m, d)
 
     # ---------------------------------------------------------------- actuation
@@ -197,19 +210,33 @@ class EndoscopePhysics:
         """Commanded actuation: pulls of C1..C4 and insertion depth M, in mm."""
         return np.concatenate([self.pulls_mm, [self.insertion_mm]])
 
-    def _apply_setpoint(self) -> None:
-        d = self.data
-        sp = self.setpoint_mm
-        d.ctrl[self.cable_actuators] = cable_targets(self.cable_rest_m, sp[:4], self.robot_cfg.cable_slack_mm)
-        d.ctrl[self.insertion_actuator] = sp[4] * 1e-3
+    def _servo_ctrl(self, setpoints_mm: np.ndarray) -> np.ndarray:
+        """Actuator controls for set-points ``(..., 5)`` (mm): cable tendon lengths and insertion (m)."""
+        ctrl = np.empty((*setpoints_mm.shape[:-1], self.model.nu))
+        ctrl[..., self.cable_actuators] = cable_targets(
+            self.cable_rest_m, setpoints_mm[..., :4], self.robot_cfg.cable_slack_mm
+        )
+        ctrl[..., self.insertion_actuator] = setpoints_mm[..., 4] * 1e-3
+        return ctrl
 
-    def _slew(self) -> None:
+    def _apply_setpoint(self) -> None:
+        self.data.ctrl[:] = self._servo_ctrl(self.setpoint_mm)
+
+    def _plan_slew(self, n: int) -> np.ndarray | None:
+        """Servo controls for the next ``n`` substeps (rows), or None when the set-points have arrived.
+
+        Each substep the set-points move towards the command by at most the motors' top speed times the
+        time step, so after ``i`` substeps they have moved ``clip(command - start, +-i * max_step)``:
+        the whole period is planned in one vectorized call instead of per substep.
+        """
         if not self._slewing:
-            return
+            return None
         err = self.actuation_mm - self.setpoint_mm
-        self.setpoint_mm += np.clip(err, -self._max_slew_mm, self._max_slew_mm)
-        self._apply_setpoint()
-        self._slewing = bool((np.abs(err) > self._max_slew_mm).any())
+        reach = np.arange(1, n + 1)[:, None] * self._max_slew_mm
+        setpoints = self.setpoint_mm + np.clip(err, -reach, reach)
+        self.setpoint_mm = setpoints[-1].copy()
+        self._slewing = bool((np.abs(err) > reach[-1]).any())
+        return self._servo_ctrl(setpoints)
 
     # ---------------------------------------------------------------- time
     @property
@@ -218,12 +245,35 @@ class EndoscopePhysics:
         return self.data.time + self.time_offset_s
 
     def _apply_loads(self) -> None:
-        d = self.data
         t = self.time_s
-        d.qfrc_applied[self.wall_dof] = self.wall_k * self.anatomy.wall_displacement_m(t)
+        d = self.data
+        d.qfrc_applied[self._wall_dofs] = self.wall_k * self.anatomy.wall_displacement_m(t)
         forces = self.anatomy.link_forces_n(t, d.xpos[self.link_bodies])
         if forces is not None:
             d.xfrc_applied[self.link_bodies, :3] = forces
+
+    def _plan_controls(self, n: int) -> np.ndarray:
+        """Open-loop controls for the next ``n`` substeps, laid out as ``self._control_spec`` (one row each).
+
+        Servo set-points slew (``_plan_slew``), the walls follow their prescribed motion at each
+        substep's time, and a flow force follows the cardiac cycle at each substep's time along the flow
+        direction at the links' positions at the start of the period (links move < 3 mm in 60 ms).
+        """
+        m, d = self.model, self.data
+        times = self.time_s + m.opt.timestep * np.arange(n)
+        controls = np.empty((n, self._ncontrol))
+        ctrl = self._plan_slew(n)
+        controls[:, : m.nu] = d.ctrl if ctrl is None else ctrl
+        qfrc = controls[:, m.nu : m.nu + m.nv]
+        qfrc[:] = d.qfrc_applied
+        qfrc[:, self._wall_dofs] = self.wall_k * self.anatomy.wall_displacement_m(times)
+        if self._control_spec & mujoco.mjtState.mjSTATE_XFRC_APPLIED:
+            xfrc = controls[:, m.nu + m.nv :].reshape(n, m.nbody, 6)
+            xfrc[:] = d.xfrc_applied
+            forces = self.anatomy.link_forces_n(times, d.xpos[self.link_bodies])
+            if forces is not None:
+                xfrc[:, self.link_bodies, :3] = forces
+        return controls
 
     def step(self, n_substeps: int | None = None) -> bool:
         """Advance ``n_substeps`` MuJoCo steps (default: one control period). Return False if unstable.
@@ -232,28 +282,38 @@ class EndoscopePhysics:
         """
         m, d = self.model, self.data
         n = self.sim_cfg.substeps if n_substeps is None else n_substeps
-        # MuJoCo auto-resets diverged data (counters restart), so count from zero every call.
-        for w in _DIVERGENCE_WARNINGS:
-            d.warning[w].number = 0
-        tip = d.site_xpos[self.tip_site]
-        last = tip.copy()
-        path = 0.0
-        for _ in range(n):
-            self._slew()
-            self._apply_loads()
-            mujoco.mj_step(m, d)
-            # After mj_step, site_xpos is still the pre-integration position (MuJoCo computes kinematics
-            # first), so this adds the previous substep's segment.
-            path += math.dist(tip, last)
-            last[:] = tip
+        controls = self._plan_controls(n)
+        state0 = np.empty((1, self._nstate))
+        mujoco.mj_getState(m, d, state0[0], _FULL)
+        sensordata = np.empty((1, n, m.nsensordata))
+        # The tip at every substep boundary: now, before each substep's integration, and at the end.
+        tips = np.empty((n + 2, 3))
+        tips[0] = d.site_xpos[self.tip_site]
+        # Clears the warning counters first and stops at the first warning (divergence: MuJoCo auto-resets).
+        self._rollout.rollout(
+            [m],
+            [d],
+            state0,
+            controls[None],
+            control_spec=self._control_spec,
+            skip_checks=True,
+            nstep=n,
+            initial_warmstart=d.qacc_warmstart[None].copy(),
+            sensordata=sensordata,
+        )
         # Bring kinematics, contacts and sensors up to the integrated state: observations are current,
         # and a restored snapshot (which recomputes them) continues exactly like an uninterrupted run.
         mujoco.mj_forward(m, d)
-        path += math.dist(tip, last)
-        self.tip_path_mm += path * 1e3
-        names = [w.name for w in _DIVERGENCE_WARNINGS if d.warning[w].number > 0]
-        if names:
-            self.unstable_reason = f"MuJoCo warning {', '.join(names)} at t={d.time:.3f}s"
+        # Sensors are evaluated before each substep's integration: together with the start and the final
+        # position they sample the tip's path at every substep.
+        tips[1:-1] = sensordata[0, :, self._tip_sensor]
+        tips[-1] = d.site_xpos[self.tip_site]
+        seg = tips[1:] - tips[:-1]
+        self.tip_path_mm += float(np.sqrt((seg * seg).sum(axis=1)).sum()) * 1e3
+        raised = np.flatnonzero(d.warning.number)
+        if raised.size:
+            names = ", ".join(mujoco.mjtWarning(int(i)).name for i in raised)
+            self.unstable_reason = f"MuJoCo warning {names} at t={d.time:.3f}s"
             return False
         if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
             self.unstable_reason = f"non-finite state at t={d.time:.3f}s"

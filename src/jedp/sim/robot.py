@@ -267,7 +267,7 @@ def cable_targets(rest_lengths_m: np.ndarray, pulls_mm: np.ndarray, slack_mm: fl
     same amount plus up to ``slack_mm`` of slack, so the released cable never fights the pulled one
     (two length-controlled antagonists would lock the joint).
     """
-    pulls = np.asarray(pulls_mm, float)
-    net = pulls - pulls[list(ANTAGONIST)]
+    pulls = np.asarray(pulls_mm, float)  # (4,) or (n, 4): one row per substep
+    net = pulls - pulls[..., list(ANTAGONIST)]
     slack = np.clip(-net, 0.0, slack_mm)
     return rest_lengths_m - (net - slack) * 1e-3

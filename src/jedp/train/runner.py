@@ -34,6 +34,7 @@ import numpy as np
 import yaml
 
 METHODS = ("ppo", "jedp")
+VEC_ENVS = ("auto", "thread", "subproc", "dummy")
 
 
 @dataclass
@@ -63,7 +64,8 @@ class TrainConfig:
     finetune_from: str | None = None
     """Run folder whose final model (and normalization) initializes this run."""
     vec_env: str = "auto"
-    """``subproc``, ``dummy`` or ``auto`` (subproc when n_envs > 1)."""
+    """``thread`` (envs stepped in parallel threads: MuJoCo releases the GIL), ``subproc`` (SB3's
+    SubprocVecEnv, one process per env), ``dummy`` (sequential) or ``auto`` (thread when n_envs > 1)."""
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -72,8 +74,8 @@ class TrainConfig:
             raise ValueError(f"steps must be > 0, got {self.steps}")
         if self.n_envs < 1:
             raise ValueError(f"n_envs must be >= 1, got {self.n_envs}")
-        if self.vec_env not in ("auto", "subproc", "dummy"):
-            raise ValueError(f"vec_env must be auto, subproc or dummy, got {self.vec_env!r}")
+        if self.vec_env not in VEC_ENVS:
+            raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
 
 
 def make_env(env_id: str, method: str, env_kwargs: dict[str, Any], jacobian: dict[str, Any]) -> gym.Env:
@@ -92,10 +94,12 @@ def make_env(env_id: str, method: str, env_kwargs: dict[str, Any], jacobian: dic
 def make_vec_env(cfg: TrainConfig, n_envs: int | None = None, seed: int | None = None):
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+    from jedp.train.thread_vec_env import ThreadVecEnv
+
     n = n_envs or cfg.n_envs
     fns = [partial(make_env, cfg.env_id, cfg.method, cfg.env_kwargs, cfg.jacobian) for _ in range(n)]
-    use_subproc = cfg.vec_env == "subproc" or (cfg.vec_env == "auto" and n > 1)
-    venv = SubprocVecEnv(fns) if use_subproc else DummyVecEnv(fns)
+    kind = cfg.vec_env if cfg.vec_env != "auto" else ("thread" if n > 1 else "dummy")
+    venv = {"thread": ThreadVecEnv, "subproc": SubprocVecEnv, "dummy": DummyVecEnv}[kind](fns)
     venv.seed(cfg.seed if seed is None else seed)
     return venv
 

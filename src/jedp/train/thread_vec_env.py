@@ -1,0 +1,62 @@
+"""A vectorized env that steps its environments in parallel threads of the training process.
+
+MuJoCo's ``mj_step`` releases the GIL, and most of an RL step is spent inside it, so threads run the
+environments' physics in parallel on all cores just as SB3's ``SubprocVecEnv`` does, but without pipes,
+pickling or worker processes: observations and infos never leave the process. On the 2-core reference
+machine this trains PPO-RL ~1.5x faster than ``SubprocVecEnv`` with the same number of envs
+(``benchmarks/train_throughput.py`` times both).
+
+Each environment owns its own ``MjModel``/``MjData`` and is only ever touched by one thread at a time,
+so the results are identical to ``DummyVecEnv``'s for the same seeds (a test checks it).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
+
+
+class ThreadVecEnv(DummyVecEnv):
+    """``DummyVecEnv`` whose ``step_wait`` runs the environments' steps on a thread pool.
+
+    :param env_fns: functions that each create a new environment.
+    :param n_threads: worker threads (default: one per env, at most the CPU count).
+    """
+
+    def __init__(self, env_fns: list[Callable[[], gym.Env]], n_threads: int | None = None) -> None:
+        super().__init__(env_fns)
+        n = n_threads or min(self.num_envs, os.cpu_count() or 1)
+        if n < 1:
+            raise ValueError(f"n_threads must be >= 1, got {n}")
+        self.n_threads = n
+        self._pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="jedp-env")
+        self._env_indices = list(range(self.num_envs))
+
+    def _step_one(self, env_idx: int) -> None:
+        env = self.envs[env_idx]
+        obs, reward, terminated, truncated, info = env.step(self.actions[env_idx])
+        self.buf_rews[env_idx] = reward
+        self.buf_dones[env_idx] = terminated or truncated
+        info["TimeLimit.truncated"] = truncated and not terminated
+        if self.buf_dones[env_idx]:
+            info["terminal_observation"] = obs
+            obs, self.reset_infos[env_idx] = env.reset()
+        self.buf_infos[env_idx] = info
+        self._save_obs(env_idx, obs)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        # list() re-raises the first exception a step raised (e.g. an invalid action).
+        list(self._pool.map(self._step_one, self._env_indices))
+        # Every env.step returns a fresh info dict, so a shallow list copy is as safe as DummyVecEnv's
+        # deepcopy and much cheaper.
+        return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), list(self.buf_infos)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True)
+        super().close()
