@@ -1,8 +1,10 @@
 """Training throughput: environment steps per second including PPO updates, PPO-RL vs JEDP-RL.
 
-Both methods train with the same hyperparameters (jedp/data/ppo.yml) and ``--n-envs`` SubprocVecEnv
-workers for ``--steps`` steps, measured in one run of this script so the ratio is fair.
-Targets of issue 3: >= 600 steps/s for PPO-RL and >= 200 for JEDP-RL on 2 cores.
+Both methods train with the same hyperparameters (jedp/data/ppo.yml) for ``--steps`` steps with each
+vectorized-env kind in ``--vec-env`` (``thread``: `jedp train`'s default, ``subproc``: SB3's
+SubprocVecEnv) and ``--n-envs`` envs. Every configuration runs ``--repeats`` times, interleaved (the
+configurations take turns), so that slow phases of a shared VM hit all of them alike; the table reports
+the median and the range. Targets of issue 3: >= 600 steps/s for PPO-RL and >= 200 for JEDP-RL on 2 cores.
 
 Run: ``python benchmarks/train_throughput.py`` on an idle machine.
 """
@@ -10,69 +12,105 @@ Run: ``python benchmarks/train_throughput.py`` on an idle machine.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
 import shutil
+import statistics
 import tempfile
+import time
 from pathlib import Path
 
 import mujoco
 
 from jedp.train import TrainConfig, train
 
+TARGET = {"ppo": 600, "jedp": 200}
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=16384)
     cores = os.cpu_count() or 1
-    ap.add_argument(
-        "--n-envs",
-        type=int,
-        nargs="+",
-        default=[cores, 2 * cores],
-        help="worker counts to time (default: the cores, which is `jedp train`'s default, and twice that)",
-    )
+    ap.add_argument("--n-envs", type=int, nargs="+", default=[cores], help="env counts (default: the cores)")
+    ap.add_argument("--vec-env", nargs="+", default=["thread", "subproc"], choices=["thread", "subproc", "dummy"])
+    ap.add_argument("--methods", nargs="+", default=["ppo", "jedp"], choices=["ppo", "jedp"])
+    ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default="benchmarks/results/train_throughput.md")
     args = ap.parse_args()
+    configs = list(itertools.product(args.methods, args.vec_env, args.n_envs))
+    rates: dict[tuple, list[float]] = {c: [] for c in configs}
     tmp = Path(tempfile.mkdtemp(prefix="jedp_bench_"))
-    rows = []
+    t_start = time.time()
+    load_start = os.getloadavg()
     try:
-        for n_envs in args.n_envs:
-            for method in ("ppo", "jedp"):
-                cfg = TrainConfig(method=method, steps=args.steps, n_envs=n_envs, out=str(tmp), checkpoint_every=10**9)
+        for rep in range(args.repeats):
+            for method, vec_env, n_envs in configs:
+                cfg = TrainConfig(
+                    method=method,
+                    steps=args.steps,
+                    n_envs=n_envs,
+                    vec_env=vec_env,
+                    out=str(tmp),
+                    checkpoint_every=10**9,
+                )
                 run = train(cfg, progress_bar=False, argv=["benchmark"])
                 s = json.loads((run / "summary.json").read_text())
-                rows.append(
-                    (method, n_envs, s["num_timesteps"], s["wall_s_this_session"], s["steps_per_s_this_session"])
-                )
-                print(f"{method} x{n_envs}: {s['steps_per_s_this_session']} steps/s")
+                rate = s["steps_per_s_this_session"]
+                rates[(method, vec_env, n_envs)].append(rate)
+                print(f"[{rep + 1}/{args.repeats}] {method} {vec_env} x{n_envs}: {rate} steps/s")
+                shutil.rmtree(run, ignore_errors=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    target = {"ppo": 600, "jedp": 200}
+    rows = []
+    for (method, vec_env, n_envs), r in rates.items():
+        med = statistics.median(r)
+        verdict = "meets" if med >= TARGET[method] else "MISSES"
+        rows.append(
+            f"| {method} | {vec_env} | {n_envs} | {args.steps} | {med:.0f} | {min(r):.0f}-{max(r):.0f} | "
+            f">= {TARGET[method]} ({verdict}) |"
+        )
+    ratios = []
+    for vec_env, n_envs in itertools.product(args.vec_env, args.n_envs):
+        if "ppo" in args.methods and "jedp" in args.methods:
+            p = statistics.median(rates[("ppo", vec_env, n_envs)])
+            j = statistics.median(rates[("jedp", vec_env, n_envs)])
+            ratios.append(f"PPO-RL / JEDP-RL, {vec_env} x{n_envs}: {p / j:.2f}.")
+        if "thread" in args.vec_env and "subproc" in args.vec_env and vec_env == "thread":
+            for method in args.methods:
+                t = statistics.median(rates[(method, "thread", n_envs)])
+                s = statistics.median(rates[(method, "subproc", n_envs)])
+                ratios.append(f"{method}: thread / subproc, x{n_envs}: {t / s:.2f}.")
     lines = [
         "# Training throughput (env steps/s including PPO updates)",
         "",
         f"Machine: {platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
-        f"MuJoCo {mujoco.__version__}. SubprocVecEnv, {args.steps} steps per run, one torch thread, "
-        "JEDP/Stomach-v0, hyperparameters jedp/data/ppo.yml (n_steps 512 per env, 10 epochs, batch 256).",
-        "Command: `python benchmarks/train_throughput.py`",
+        f"MuJoCo {mujoco.__version__}. JEDP/Stomach-v0, hyperparameters jedp/data/ppo.yml (n_steps 512 per env, "
+        f"10 epochs, batch 256), one torch thread. {args.repeats} interleaved repeats per row; load average "
+        f"at start {load_start[0]:.2f}, benchmark wall time {(time.time() - t_start) / 60:.1f} min.",
+        f"Command: `python benchmarks/train_throughput.py{_cli_suffix(args)}`",
         "",
-        "| method | workers | steps | wall s | steps/s | target |",
-        "|---|---|---|---|---|---|",
-        *[f"| {m} | {k} | {n} | {w:.1f} | {r:.0f} | >= {target[m]} |" for m, k, n, w, r in rows],
+        "| method | vec env | envs | steps | steps/s (median) | range | target |",
+        "|---|---|---|---|---|---|---|",
+        *rows,
         "",
-        *[
-            f"Ratio PPO-RL / JEDP-RL with {rows[i][1]} workers: {rows[i][4] / rows[i + 1][4]:.2f}."
-            for i in range(0, len(rows), 2)
-        ],
+        *ratios,
+        "",
+        "`thread` (ThreadVecEnv, `jedp train`'s default) steps the envs in threads of the training process:",
+        "each env's control period is one `mujoco.rollout` call that runs its 12 substeps with the GIL",
+        "released. `subproc` is SB3's SubprocVecEnv (one process per env, pipes and pickling).",
         "JEDP-RL runs 5 probes + 1 return move of 20 ms each per RL step (36 MuJoCo steps instead of 12).",
-        "With one worker per core the main process's policy forward pass (~0.3 ms) leaves the cores idle;",
-        "two workers per core hide it.",
     ]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
+
+
+def _cli_suffix(args: argparse.Namespace) -> str:
+    defaults = {"steps": 16384, "repeats": 3}
+    parts = [f" --{k} {getattr(args, k)}" for k, v in defaults.items() if getattr(args, k) != v]
+    return "".join(parts)
 
 
 if __name__ == "__main__":

@@ -61,12 +61,23 @@ class Anatomy(ABC):
         """Add walls, guide tube and decoration to ``spec``; fill ``self.patches``."""
 
     @abstractmethod
+    def wall_motion_basis_m(self) -> np.ndarray:
+        """Per-patch weights ``B`` (``n_signals x n_patches``, m) of the wall motion ``d(t) = s(t) @ B``.
+
+        Writing the motion as a few time signals times fixed per-patch shapes makes a whole control period
+        of wall motion one small matrix product.
+        """
+
+    @abstractmethod
+    def wall_motion_signals(self, t_s: float | np.ndarray) -> np.ndarray:
+        """The time signals ``s(t)`` (``(n_signals,)``, or ``(n, n_signals)`` for ``n`` times)."""
+
     def wall_displacement_m(self, t_s: float | np.ndarray) -> np.ndarray:
         """Prescribed inward rest displacement of every wall patch at time ``t_s`` (m).
 
-        A scalar time gives one value per patch; an array of ``n`` times gives ``(n, n_patches)`` (the
-        physics plans a whole control period of wall motion in one call).
+        A scalar time gives one value per patch; an array of ``n`` times gives ``(n, n_patches)``.
         """
+        return self.wall_motion_signals(t_s) @ self.wall_motion_basis_m()
 
     def link_forces_n(self, t_s: float | np.ndarray, link_pos_m: np.ndarray) -> np.ndarray | None:
         """External force (N, world frame) on each robot link, or None when the anatomy exerts none.
@@ -157,7 +168,6 @@ class Stomach(Anatomy):
         super().__init__()
         self.cfg = cfg or StomachConfig()
         self.motion_period_s = self.cfg.peristalsis_period_s
-        self._wave: tuple[np.ndarray, np.ndarray] | None = None
 
     def centerline(self, s_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Point (m), unit tangent and unit outward normal (towards the greater curvature) at arc ``s``."""
@@ -203,15 +213,17 @@ class Stomach(Anatomy):
             )
         self.add_green_zone_sites(spec, alpha=0.12)
 
-    def wall_displacement_m(self, t_s: float | np.ndarray) -> np.ndarray:
+    def wall_motion_basis_m(self) -> np.ndarray:
+        # A sin(w t - lag) = A cos(lag) sin(w t) - A sin(lag) cos(w t): two signals for the travelling wave.
         c = self.cfg
-        if self._wave is None:  # per-patch amplitude and phase lag, computed once (hot path: every substep)
-            a = self.arrays
-            amp = c.peristalsis_scale * c.peristalsis_amplitude_mm * 1e-3 * np.abs(np.cos(a["angle"]))
-            self._wave = (amp, 2.0 * math.pi * a["arc_mm"] / c.peristalsis_wavelength_mm)
-        amp, lag = self._wave
-        t = np.asarray(t_s, dtype=float)[..., None]
-        return amp * np.sin(2.0 * math.pi * t / c.peristalsis_period_s - lag)
+        a = self.arrays
+        amp = c.peristalsis_scale * c.peristalsis_amplitude_mm * 1e-3 * np.abs(np.cos(a["angle"]))
+        lag = 2.0 * math.pi * a["arc_mm"] / c.peristalsis_wavelength_mm
+        return np.stack([amp * np.cos(lag), -amp * np.sin(lag)])
+
+    def wall_motion_signals(self, t_s: float | np.ndarray) -> np.ndarray:
+        phase = 2.0 * math.pi * np.asarray(t_s, dtype=float)[..., None] / self.cfg.peristalsis_period_s
+        return np.concatenate([np.sin(phase), np.cos(phase)], axis=-1)
 
     @property
     def green_zones(self) -> tuple[GreenZone, ...]:
@@ -351,10 +363,13 @@ class Vessel(Anatomy):
         """Cardiac waveform in [0, 1]."""
         return 0.5 * (1.0 + np.sin(2.0 * math.pi * self.cfg.heart_rate_hz * np.asarray(t_s, dtype=float)))
 
-    def wall_displacement_m(self, t_s: float | np.ndarray) -> np.ndarray:
+    def wall_motion_basis_m(self) -> np.ndarray:
+        # Every patch moves outward together with the cardiac waveform.
         c = self.cfg
-        d = -c.peristalsis_scale * c.pulsation_amplitude_mm * 1e-3 * np.asarray(self.pulse(t_s))[..., None]
-        return d * np.ones(len(self.patches.joint_names))
+        return np.full((1, len(self.patches.joint_names)), -c.peristalsis_scale * c.pulsation_amplitude_mm * 1e-3)
+
+    def wall_motion_signals(self, t_s: float | np.ndarray) -> np.ndarray:
+        return np.asarray(self.pulse(t_s))[..., None]
 
     def link_forces_n(self, t_s: float | np.ndarray, link_pos_m: np.ndarray) -> np.ndarray | None:
         c = self.cfg

@@ -22,8 +22,8 @@ from jedp.sim.robot import RobotConfig, add_robot, cable_targets
 
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
-# What the open-loop substep controls set: servo controls and generalized forces (wall motion), plus
-# Cartesian forces on the links for anatomies that push on them (blood flow).
+# What the open-loop substep controls set: servo controls and generalized forces (the walls' spring
+# preloads), plus Cartesian forces on the links for anatomies that push on them (blood flow).
 _CONTROLS = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
 _CONTROLS_XFRC = _CONTROLS | mujoco.mjtState.mjSTATE_XFRC_APPLIED
 
@@ -81,17 +81,18 @@ class EndoscopePhysics:
         self.cable_actuators = np.array([m.actuator(n).id for n in self.names.cable_actuators])
         self.insertion_actuator = m.actuator(self.names.insertion_actuator).id
         self.insertion_qpos = m.jnt_qposadr[m.joint(self.names.insertion_joint).id]
+        self._servo_actuators = np.append(self.cable_actuators, self.insertion_actuator)
         self.tendon_ids = np.array([m.tendon(n).id for n in self.names.tendons])
         wall_joints = [m.joint(n).id for n in anatomy.patches.joint_names]
         self.wall_qpos = m.jnt_qposadr[wall_joints]
         self.wall_dof = m.jnt_dofadr[wall_joints]
-        # The anatomy is built before the robot, so its patch dofs are one block: writing the wall loads
-        # through a slice view is a single copy per substep (the hot path).
+        # The anatomy is built before the robot, so its patch dofs are one block (a slice, not a gather).
         first = int(self.wall_dof[0])
         if not np.array_equal(self.wall_dof, np.arange(first, first + len(self.wall_dof))):
             raise RuntimeError("the wall patches' dofs must be contiguous (build the anatomy before the robot)")
         self._wall_dofs = slice(first, first + len(self.wall_dof))
-        self.wall_k = np.asarray(anatomy.patches.stiffness)
+        # Generalized force per unit wall-motion signal: k_j B_ij moves patch j's rest position by B_ij s_i.
+        self._wall_load_basis = anatomy.wall_motion_basis_m() * np.asarray(anatomy.patches.stiffness)
         self._sens = {
             n: (m.sensor_adr[m.sensor(n).id], m.sensor_dim[m.sensor(n).id]) for n in ("tip_pos", "tip_vel", "contact")
         }
@@ -115,6 +116,9 @@ class EndoscopePhysics:
         self._control_spec = int(_CONTROLS_XFRC if anatomy.exerts_link_forces else _CONTROLS)
         self._ncontrol = mujoco.mj_stateSize(m, self._control_spec)
         self._nstate = mujoco.mj_stateSize(m, _FULL)
+        self._counts: dict[int, np.ndarray] = {}
+        # No actuator activations, mocap bodies, user data or plugins: the physics state is (time, qpos, qvel).
+        self._state_is_time_qpos_qvel = self._nstate == 1 + m.nq + m.nv
         self._tip_sensor = slice(self._sens["tip_pos"][0], self._sens["tip_pos"][0] + 3)
         self.reset()
 
@@ -165,7 +169,11 @@ class EndoscopePhysics:
         self.unstable_reason = None
         self._apply_setpoint()
         d.qpos[self.wall_qpos] = self.anatomy.wall_displacement_m(self.time_offset_s)
-        self._apply_loads()
+        t = self.time_s
+        d.qfrc_applied[self._wall_dofs] = self.anatomy.wall_motion_signals(t) @ self._wall_load_basis
+        forces = self.anatomy.link_forces_n(t, d.xpos[self.link_bodies])
+        if forces is not None:
+            d.xfrc_applied[self.link_bodies, :3] = forces
         mujoco.mj_forward(m, d)
 
     def save_state(self) -> PhysicsState:
@@ -211,16 +219,14 @@ class EndoscopePhysics:
         return np.concatenate([self.pulls_mm, [self.insertion_mm]])
 
     def _servo_ctrl(self, setpoints_mm: np.ndarray) -> np.ndarray:
-        """Actuator controls for set-points ``(..., 5)`` (mm): cable tendon lengths and insertion (m)."""
-        ctrl = np.empty((*setpoints_mm.shape[:-1], self.model.nu))
-        ctrl[..., self.cable_actuators] = cable_targets(
-            self.cable_rest_m, setpoints_mm[..., :4], self.robot_cfg.cable_slack_mm
-        )
-        ctrl[..., self.insertion_actuator] = setpoints_mm[..., 4] * 1e-3
+        """Controls of ``_servo_actuators`` for set-points ``(..., 5)`` (mm): cable lengths and insertion (m)."""
+        ctrl = np.empty(setpoints_mm.shape)
+        ctrl[..., :4] = cable_targets(self.cable_rest_m, setpoints_mm[..., :4], self.robot_cfg.cable_slack_mm)
+        ctrl[..., 4] = setpoints_mm[..., 4] * 1e-3
         return ctrl
 
     def _apply_setpoint(self) -> None:
-        self.data.ctrl[:] = self._servo_ctrl(self.setpoint_mm)
+        self.data.ctrl[self._servo_actuators] = self._servo_ctrl(self.setpoint_mm)
 
     def _plan_slew(self, n: int) -> np.ndarray | None:
         """Servo controls for the next ``n`` substeps (rows), or None when the set-points have arrived.
@@ -232,7 +238,7 @@ class EndoscopePhysics:
         if not self._slewing:
             return None
         err = self.actuation_mm - self.setpoint_mm
-        reach = np.arange(1, n + 1)[:, None] * self._max_slew_mm
+        reach = self._substep_counts(n)[:, None] * self._max_slew_mm
         setpoints = self.setpoint_mm + np.clip(err, -reach, reach)
         self.setpoint_mm = setpoints[-1].copy()
         self._slewing = bool((np.abs(err) > reach[-1]).any())
@@ -244,36 +250,50 @@ class EndoscopePhysics:
         """Anatomy clock: simulated time plus the episode's phase offset."""
         return self.data.time + self.time_offset_s
 
-    def _apply_loads(self) -> None:
-        t = self.time_s
-        d = self.data
-        d.qfrc_applied[self._wall_dofs] = self.wall_k * self.anatomy.wall_displacement_m(t)
-        forces = self.anatomy.link_forces_n(t, d.xpos[self.link_bodies])
-        if forces is not None:
-            d.xfrc_applied[self.link_bodies, :3] = forces
-
     def _plan_controls(self, n: int) -> np.ndarray:
         """Open-loop controls for the next ``n`` substeps, laid out as ``self._control_spec`` (one row each).
 
-        Servo set-points slew (``_plan_slew``), the walls follow their prescribed motion at each
+        Servo set-points slew (``_plan_slew``), the walls' spring preloads ``k_j d_j(t)`` follow each
         substep's time, and a flow force follows the cardiac cycle at each substep's time along the flow
         direction at the links' positions at the start of the period (links move < 3 mm in 60 ms).
+
+        Nothing else writes ``qfrc_applied``/``xfrc_applied``, so all other entries are zero. The arrays are
+        filled a few substeps at a time: numpy releases the GIL for operations on more than 500 elements,
+        and with envs stepping in threads every release can hand the GIL to another env mid-step.
         """
-        m, d = self.model, self.data
-        times = self.time_s + m.opt.timestep * np.arange(n)
-        controls = np.empty((n, self._ncontrol))
-        ctrl = self._plan_slew(n)
-        controls[:, : m.nu] = d.ctrl if ctrl is None else ctrl
+        m = self.model
+        times = self.time_s + self._substep_offsets(n)
+        controls = np.zeros((n, self._ncontrol))
+        ctrl = controls[:, : m.nu]
+        ctrl[:] = self.data.ctrl
+        planned = self._plan_slew(n)
+        if planned is not None:
+            ctrl[:, self._servo_actuators] = planned
         qfrc = controls[:, m.nu : m.nu + m.nv]
-        qfrc[:] = d.qfrc_applied
-        qfrc[:, self._wall_dofs] = self.wall_k * self.anatomy.wall_displacement_m(times)
+        xfrc = None
         if self._control_spec & mujoco.mjtState.mjSTATE_XFRC_APPLIED:
             xfrc = controls[:, m.nu + m.nv :].reshape(n, m.nbody, 6)
-            xfrc[:] = d.xfrc_applied
-            forces = self.anatomy.link_forces_n(times, d.xpos[self.link_bodies])
-            if forces is not None:
-                xfrc[:, self.link_bodies, :3] = forces
+            link_pos = self.data.xpos[self.link_bodies].copy()
+        rows = max(1, 480 // max(len(self.wall_dof), 3 * len(self.link_bodies)))
+        for i in range(0, n, rows):
+            chunk = slice(i, min(n, i + rows))
+            qfrc[chunk, self._wall_dofs] = self.anatomy.wall_motion_signals(times[chunk]) @ self._wall_load_basis
+            if xfrc is not None:
+                forces = self.anatomy.link_forces_n(times[chunk], link_pos)
+                if forces is not None:
+                    xfrc[chunk, self.link_bodies, :3] = forces
         return controls
+
+    def _substep_counts(self, n: int) -> np.ndarray:
+        """``[1, 2, ..., n]`` as floats (cached: np.arange releases the GIL)."""
+        counts = self._counts.get(n)
+        if counts is None:
+            counts = self._counts[n] = np.arange(1.0, n + 1.0)
+        return counts
+
+    def _substep_offsets(self, n: int) -> np.ndarray:
+        """Start times of the next ``n`` substeps relative to now."""
+        return (self._substep_counts(n) - 1.0) * self.model.opt.timestep
 
     def step(self, n_substeps: int | None = None) -> bool:
         """Advance ``n_substeps`` MuJoCo steps (default: one control period). Return False if unstable.
@@ -284,7 +304,12 @@ class EndoscopePhysics:
         n = self.sim_cfg.substeps if n_substeps is None else n_substeps
         controls = self._plan_controls(n)
         state0 = np.empty((1, self._nstate))
-        mujoco.mj_getState(m, d, state0[0], _FULL)
+        if self._state_is_time_qpos_qvel:  # numpy copies of small arrays keep the GIL (mj_getState drops it)
+            state0[0, 0] = d.time
+            state0[0, 1 : 1 + m.nq] = d.qpos
+            state0[0, 1 + m.nq :] = d.qvel
+        else:
+            mujoco.mj_getState(m, d, state0[0], _FULL)
         sensordata = np.empty((1, n, m.nsensordata))
         # The tip at every substep boundary: now, before each substep's integration, and at the end.
         tips = np.empty((n + 2, 3))

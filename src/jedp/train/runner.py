@@ -186,6 +186,9 @@ def train(
     # One intra-op thread: the policy is small, and idle OpenMP threads spin on the cores the env workers need
     # (2 threads made rollouts ~25 % slower on 2 cores).
     torch.set_num_threads(1)
+    # The policy's Normal distribution re-validates its (always finite) arguments on every forward pass
+    # otherwise: ~10 % of the per-step policy cost, on the critical path between env steps.
+    torch.distributions.Distribution.set_default_validate_args(False)
     if resume is not None:
         run_dir = Path(resume)
         if not (run_dir / "config.yaml").exists():

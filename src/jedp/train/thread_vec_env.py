@@ -35,8 +35,10 @@ class ThreadVecEnv(DummyVecEnv):
         if n < 1:
             raise ValueError(f"n_threads must be >= 1, got {n}")
         self.n_threads = n
-        self._pool = ThreadPoolExecutor(max_workers=n, thread_name_prefix="jedp-env")
-        self._env_indices = list(range(self.num_envs))
+        # The calling thread steps its share of the envs too (one hand-off fewer per step).
+        self._pool = ThreadPoolExecutor(max_workers=max(1, n - 1), thread_name_prefix="jedp-env")
+        shares = [list(range(self.num_envs))[i::n] for i in range(n)]
+        self._own, self._delegated = shares[0], shares[1:]
 
     def _step_one(self, env_idx: int) -> None:
         env = self.envs[env_idx]
@@ -50,9 +52,15 @@ class ThreadVecEnv(DummyVecEnv):
         self.buf_infos[env_idx] = info
         self._save_obs(env_idx, obs)
 
+    def _step_many(self, env_indices: list[int]) -> None:
+        for i in env_indices:
+            self._step_one(i)
+
     def step_wait(self) -> VecEnvStepReturn:
-        # list() re-raises the first exception a step raised (e.g. an invalid action).
-        list(self._pool.map(self._step_one, self._env_indices))
+        futures = [self._pool.submit(self._step_many, share) for share in self._delegated]
+        self._step_many(self._own)
+        for f in futures:
+            f.result()  # re-raises an exception a step raised (e.g. an invalid action)
         # Every env.step returns a fresh info dict, so a shallow list copy is as safe as DummyVecEnv's
         # deepcopy and much cheaper.
         return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), list(self.buf_infos)
