@@ -20,6 +20,7 @@ from jedp.sim import (
     materials,
 )
 from jedp.sim.physics import bend_angle_deg
+from jedp.sim.robot import cable_targets
 
 #: Unit lateral direction each cable bends the tip towards (C1 +y, C2 +z, C3 -y, C4 -z).
 CABLE_DIRECTIONS = {0: (1, +1.0), 1: (2, +1.0), 2: (1, -1.0), 3: (2, -1.0)}
@@ -321,6 +322,60 @@ def test_vessel_flow_drags_the_robot():
     assert f[1, 0] > 0 and f[1, 1:].tolist() == [0.0, 0.0]
     assert f[2, 2] > 0 > f[3, 2], "past the bifurcation the flow follows the nearer branch"
     assert make_anatomy("vessel", peristalsis_scale=0.0).link_forces_n(0.0, pos) is None
+
+
+def test_stomach_wave_basis_is_the_travelling_wave():
+    """``s(t) @ B`` is exactly ``A |cos(angle)| sin(2 pi t / T - 2 pi arc / lambda)``, for one and many times."""
+    from jedp.envs.endoscope_env import make_anatomy
+
+    stomach = make_anatomy("stomach", peristalsis_scale=2.0)
+    stomach.build(mujoco.MjSpec())
+    c, a = stomach.cfg, stomach.arrays
+    times = np.array([0.0, 0.3, 1.7])
+    phase = 2 * np.pi * times[:, None] / c.peristalsis_period_s - 2 * np.pi * a["arc_mm"] / c.peristalsis_wavelength_mm
+    expected = 2.0 * c.peristalsis_amplitude_mm * 1e-3 * np.abs(np.cos(a["angle"])) * np.sin(phase)
+    np.testing.assert_allclose(stomach.wall_displacement_m(times), expected, atol=1e-15)
+    np.testing.assert_allclose(stomach.wall_displacement_m(0.3), expected[1], atol=1e-15)
+
+
+@pytest.mark.parametrize("env_id", ["JEDP/Stomach-v0", "JEDP/Vessel-v0"])
+def test_control_period_matches_a_substep_by_substep_reference(env_id):
+    """One ``mujoco.rollout`` call per control period (planned controls) equals the plain rule applied at
+    every substep: set-points slew by at most the top speed per substep, the walls get their spring
+    preload ``k d(t)`` at each substep's time, the flow force its magnitude at each substep's time (along
+    the directions at the period's start), then ``mj_step``; the tip path sums the substep segments."""
+    fast, ref = make(env_id), make(env_id)
+    fast.reset(seed=4)
+    ref.reset(seed=4)
+    p = ref.physics
+    m, d = p.model, p.data
+    rng = np.random.default_rng(0)
+    path = 0.0
+    for _ in range(40):
+        a = rng.uniform(-0.4, 0.4, 5)
+        fast.step(a)
+        delta = a * ref.action_gains_mm
+        p.set_actuation(p.pulls_mm + delta[:4], p.insertion_mm + delta[4])
+        link_pos = d.xpos[p.link_bodies].copy()
+        last = d.site_xpos[p.tip_site].copy()
+        for _ in range(p.sim_cfg.substeps):
+            p.setpoint_mm += np.clip(p.actuation_mm - p.setpoint_mm, -p._max_slew_mm, p._max_slew_mm)
+            d.ctrl[p.cable_actuators] = cable_targets(p.cable_rest_m, p.setpoint_mm[:4], p.robot_cfg.cable_slack_mm)
+            d.ctrl[p.insertion_actuator] = p.setpoint_mm[4] * 1e-3
+            t = d.time + p.time_offset_s
+            d.qfrc_applied[p.wall_dof] = p.wall_k * p.anatomy.wall_displacement_m(t)
+            forces = p.anatomy.link_forces_n(t, link_pos)
+            if forces is not None:
+                d.xfrc_applied[p.link_bodies, :3] = forces
+            mujoco.mj_step(m, d)
+            path += float(np.linalg.norm(d.site_xpos[p.tip_site] - last))
+            last = d.site_xpos[p.tip_site].copy()
+        mujoco.mj_forward(m, d)
+        path += float(np.linalg.norm(d.site_xpos[p.tip_site] - last))
+    np.testing.assert_allclose(fast.data.qpos, d.qpos, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fast.data.qvel, d.qvel, rtol=0, atol=1e-7)
+    assert fast.physics.tip_path_mm == pytest.approx(path * 1e3, rel=1e-9)
+    assert fast.data.time == pytest.approx(d.time)
 
 
 # ---------------------------------------------------------------- instability

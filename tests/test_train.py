@@ -225,3 +225,58 @@ def test_kill_and_resume_continues_the_curve(tmp_path):
     assert eps == list(range(1, len(eps) + 1))  # no lost or duplicated episode numbers
     assert any(s > ck_step for s in steps) and any(s <= ck_step for s in steps)
     assert len(list((run / "tb").iterdir())) == 1  # the same TensorBoard curve continues
+
+
+# ---------------------------------------------------------------- vectorized envs
+@pytest.mark.parametrize("method", ["ppo", "jedp"])
+def test_thread_vec_env_matches_the_sequential_one(method):
+    """Envs stepped in threads give exactly what DummyVecEnv gives, across an episode's end and reset."""
+    from jedp.train.runner import make_vec_env
+
+    n_steps = 110 if method == "ppo" else 104  # past the 100-step time limit
+    results = {}
+    for kind in ("dummy", "thread"):
+        venv = make_vec_env(TrainConfig(method=method, n_envs=3, vec_env=kind, seed=5))
+        rng = np.random.default_rng(0)
+        trace = [venv.reset()]
+        dones = []
+        for _ in range(n_steps):
+            obs, reward, done, infos = venv.step(rng.uniform(-0.4, 0.4, (3, 5)).astype(np.float32))
+            trace += [obs, reward]
+            dones.append(done)
+            for info in infos:
+                if "terminal_observation" in info:
+                    trace.append(info["terminal_observation"])
+        venv.close()
+        results[kind] = (trace, np.array(dones))
+    assert results["dummy"][1].any(), "the run should cross an episode end"
+    for a, b in zip(results["dummy"][0], results["thread"][0], strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(results["dummy"][1], results["thread"][1])
+
+
+def test_thread_vec_env_raises_what_a_step_raises():
+    from jedp.train.runner import make_vec_env
+
+    venv = make_vec_env(TrainConfig(method="ppo", n_envs=2, vec_env="thread"))
+    venv.reset()
+    bad = np.zeros((2, 5), np.float32)
+    bad[1, 0] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        venv.step(bad)
+    venv.close()
+
+
+def test_invalid_vec_env_is_rejected():
+    with pytest.raises(ValueError, match="vec_env"):
+        TrainConfig(vec_env="mpi")
+
+
+def test_subprocess_vec_env_still_trains(tmp_path):
+    """SB3's SubprocVecEnv stays available (``--vec-env subproc``) and yields a complete run."""
+    run = train(
+        TrainConfig(method="ppo", steps=512, n_envs=2, vec_env="subproc", out=str(tmp_path), seed=0),
+        progress_bar=False,
+    )
+    assert json.loads((run / "summary.json").read_text())["num_timesteps"] >= 512
+    assert yaml.safe_load((run / "config.yaml").read_text())["train"]["vec_env"] == "subproc"

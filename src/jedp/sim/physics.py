@@ -92,7 +92,8 @@ class EndoscopePhysics:
             raise RuntimeError("the wall patches' dofs must be contiguous (build the anatomy before the robot)")
         self._wall_dofs = slice(first, first + len(self.wall_dof))
         # Generalized force per unit wall-motion signal: k_j B_ij moves patch j's rest position by B_ij s_i.
-        self._wall_load_basis = anatomy.wall_motion_basis_m() * np.asarray(anatomy.patches.stiffness)
+        self.wall_k = np.asarray(anatomy.patches.stiffness)
+        self._wall_load_basis = anatomy.wall_motion_basis_m() * self.wall_k
         self._sens = {
             n: (m.sensor_adr[m.sensor(n).id], m.sensor_dim[m.sensor(n).id]) for n in ("tip_pos", "tip_vel", "contact")
         }
