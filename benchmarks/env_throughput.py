@@ -9,9 +9,10 @@ For ``JEDP/Stomach-v0`` and ``JEDP/Vessel-v0`` two scenarios are timed:
   pose (a mean-reverting command plus noise) on the unwrapped env, so no time limit pulls it away. The
   fraction of steps in contact is measured and reported.
 
-For each case the same action sequence is run twice: once plain (the throughput), once with
-``mujoco.mj_step`` wrapped in a timer (same trajectory, the env is deterministic), which gives MuJoCo's own
-per-step cost and its share of an RL step; the rest is Python overhead (actuation slew, loads, sensing,
+For each case the same action sequence is run twice: once plain (the throughput), once with the physics'
+MuJoCo calls wrapped in a timer (same trajectory, the env is deterministic): each control period is one
+``mujoco.rollout`` call running its substeps plus one ``mj_forward``, which gives MuJoCo's own cost per
+substep and its share of an RL step; the rest is Python overhead (planning the period's controls, sensing,
 observation, reward, wrappers). A bare ``mj_step`` loop from the scenario's final state is timed too.
 Finally a cProfile of the stomach random case, top 10 by cumulative time.
 
@@ -38,6 +39,7 @@ from pathlib import Path  # noqa: E402
 
 import gymnasium as gym  # noqa: E402
 import mujoco  # noqa: E402
+import mujoco.rollout  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jedp  # noqa: E402  (registers the envs)
@@ -84,30 +86,44 @@ class Result:
 
 
 class MjStepTimer:
-    """Temporarily replace ``mujoco.mj_step`` with a timed call (the physics calls it through the module)."""
+    """Temporarily time the physics' MuJoCo calls (it calls them through the modules).
+
+    A control period is one ``mujoco.rollout`` call that runs all its substeps (``nstep`` ``mj_step``s)
+    followed by one ``mj_forward``: both count as MuJoCo time; ``calls`` counts substeps. Contacts are
+    sampled at the end of each rollout (weighted by its substeps).
+    """
 
     def __init__(self) -> None:
         self.calls = 0
         self.seconds = 0.0
         self.ncon = 0
-        self._orig = mujoco.mj_step
+        self._orig_rollout = mujoco.rollout.Rollout.rollout
+        self._orig_forward = mujoco.mj_forward
 
     def __enter__(self) -> MjStepTimer:
-        orig = self._orig
+        orig_rollout, orig_forward = self._orig_rollout, self._orig_forward
         clock = time.perf_counter
 
-        def timed(m, d, *args):
+        def timed_rollout(rollout, model, data, *args, nstep, **kwargs):
             t = clock()
-            orig(m, d, *args)
+            out = orig_rollout(rollout, model, data, *args, nstep=nstep, **kwargs)
             self.seconds += clock() - t
-            self.calls += 1
-            self.ncon += d.ncon
+            self.calls += nstep
+            self.ncon += data[0].ncon * nstep
+            return out
 
-        mujoco.mj_step = timed
+        def timed_forward(m, d):
+            t = clock()
+            orig_forward(m, d)
+            self.seconds += clock() - t
+
+        mujoco.rollout.Rollout.rollout = timed_rollout
+        mujoco.mj_forward = timed_forward
         return self
 
     def __exit__(self, *exc) -> None:
-        mujoco.mj_step = self._orig
+        mujoco.rollout.Rollout.rollout = self._orig_rollout
+        mujoco.mj_forward = self._orig_forward
 
 
 def bare_mj_step_us(env: gym.Env, n: int = 2000) -> float:
@@ -281,8 +297,9 @@ def render_markdown(machine: dict[str, str], results: list[Result], profile: str
         "|---|---|",
         *[f"| {k} | {v} |" for k, v in machine.items()],
         "",
-        "| env | scenario | RL steps/s | ms / RL step | contact fraction | mean contacts | mj_step µs (in env) "
-        "| mj_step µs (bare loop) | MuJoCo share of RL step | Python overhead / RL step (ms) | resets |",
+        "| env | scenario | RL steps/s | ms / RL step | contact fraction | mean contacts "
+        "| MuJoCo µs / substep (in env) | mj_step µs (bare loop) | MuJoCo share of RL step "
+        "| Python overhead / RL step (ms) | resets |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in results:
@@ -298,9 +315,9 @@ def render_markdown(machine: dict[str, str], results: list[Result], profile: str
         "* RL steps/s: plain run (no instrumentation). `random` goes through the `gym.make` wrappers "
         "(TimeLimit, OrderEnforcing, PassiveEnvChecker) and includes the resets; `contact` steps the "
         "unwrapped env.",
-        "* mj_step µs (in env): `mujoco.mj_step` timed call by call in a second, identical run; the MuJoCo "
-        "share is its total over that run's wall time, and the Python overhead is the rest of that run's time per "
-        "RL step (instrumentation included, ~0.2 µs per mj_step call).",
+        "* MuJoCo µs / substep (in env): the physics' `mujoco.rollout` calls (one per control period, all its "
+        "substeps) and closing `mj_forward`s, timed in a second, identical run, per substep; the MuJoCo share is "
+        "their total over that run's wall time, and the Python overhead is the rest of that run's time per RL step.",
         "* mj_step µs (bare loop): 2000 `mj_step` calls in a tight loop from the case's final state.",
         "* contact fraction: steps whose observation has the contact flag (obs[14]) set.",
     ]
