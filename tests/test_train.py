@@ -230,12 +230,13 @@ def test_kill_and_resume_continues_the_curve(tmp_path):
 # ---------------------------------------------------------------- vectorized envs
 @pytest.mark.parametrize("method", ["ppo", "jedp"])
 def test_thread_vec_env_matches_the_sequential_one(method):
-    """Envs stepped in threads give exactly what DummyVecEnv gives, across an episode's end and reset."""
+    """Envs stepped in threads (and in SB3's subprocesses) give exactly what DummyVecEnv gives, across an
+    episode's end and reset."""
     from jedp.train.runner import make_vec_env
 
     n_steps = 110 if method == "ppo" else 104  # past the 100-step time limit
     results = {}
-    for kind in ("dummy", "thread"):
+    for kind in ("dummy", "thread", "subproc"):
         venv = make_vec_env(TrainConfig(method=method, n_envs=3, vec_env=kind, seed=5))
         rng = np.random.default_rng(0)
         trace = [venv.reset()]
@@ -250,9 +251,10 @@ def test_thread_vec_env_matches_the_sequential_one(method):
         venv.close()
         results[kind] = (trace, np.array(dones))
     assert results["dummy"][1].any(), "the run should cross an episode end"
-    for a, b in zip(results["dummy"][0], results["thread"][0], strict=True):
-        np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(results["dummy"][1], results["thread"][1])
+    for kind in ("thread", "subproc"):
+        for a, b in zip(results["dummy"][0], results[kind][0], strict=True):
+            np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(results["dummy"][1], results[kind][1])
 
 
 def test_thread_vec_env_raises_what_a_step_raises():
