@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -146,22 +147,97 @@ def record_videos(out: Path, results: dict, steps: int, size: tuple[int, int]) -
 
 
 # ---------------------------------------------------------------------------------------------- report
+@dataclass
+class StudyData:
+    """The per-seed numbers the report is built from, gathered once from ``results``."""
+
+    seeds: list[dict]
+    runs: dict[str, list[str]]
+    """Stomach training run folders per method (one per seed)."""
+    vessel_runs: dict[str, list[str]]
+    """Vessel fine-tuning run folders per method."""
+    conv: dict[str, list]
+    """Steps to convergence (episode reward) per method."""
+    ns_after: dict[str, list[float]]
+    """Navigation steps after convergence per method."""
+    ratio: list[float]
+    """Convergence ratio PPO-RL / JEDP-RL per seed."""
+    best_len: dict[str, list[float]]
+    """Best average episode length during vessel fine-tuning per method."""
+    zero_shot: dict[str, list[float]]
+    """Vessel zero-shot SR per method."""
+    finetuned: dict[str, list[float]]
+    """Vessel fine-tuned SR per method."""
+
+    @classmethod
+    def from_results(cls, results: dict) -> StudyData:
+        from jedp.train.runner import write_convergence
+
+        seeds = results["seeds"]
+        runs = {m: [s["runs"][m] for s in seeds] for m in METHODS}
+        vruns = {m: [s["runs"][f"vessel_{m}"] for s in seeds] for m in METHODS}
+        conv = {
+            m: [write_convergence(Path(r))["episode_reward"]["converged_at_step"] for r in runs[m]] for m in METHODS
+        }
+        return cls(
+            seeds=seeds,
+            runs=runs,
+            vessel_runs=vruns,
+            conv=conv,
+            ns_after={m: [_ns_after(r, c) for r, c in zip(runs[m], conv[m], strict=True)] for m in METHODS},
+            ratio=[(cp / cj) if cp and cj else float("nan") for cp, cj in zip(conv["ppo"], conv["jedp"], strict=True)],
+            best_len={m: [_best_episode_length(r) for r in vruns[m]] for m in METHODS},
+            zero_shot={m: [s["vessel"][m]["zero_shot"]["SR"] for s in seeds] for m in METHODS},
+            finetuned={m: [s["vessel"][m]["finetuned"]["SR"] for s in seeds] for m in METHODS},
+        )
+
+    def metric(self, getter, m: str, k: str) -> list[float]:
+        """Metric ``k`` of method ``m`` in the evaluation ``getter(seed_result)``, one value per seed."""
+        return [getter(s)[m][k] for s in self.seeds]
+
+    def diffs(self, getter, k: str) -> list[float]:
+        """JEDP-RL minus PPO-RL for metric ``k``, per seed."""
+        return [getter(s)["jedp"][k] - getter(s)["ppo"][k] for s in self.seeds]
+
+    def branch_sr(self, m: str, which: str, branch: str) -> list[float]:
+        """SR on one vessel branch (``which``: zero_shot or finetuned), per seed."""
+        out = []
+        for s in self.seeds:
+            per_branch = s["vessel"][m][f"{which}_branch"]
+            out.append(per_branch[branch]["SR"] if per_branch else float("nan"))
+        return out
+
+
 def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100, video_size=(360, 480)) -> Path:
-    from jedp.train.runner import write_convergence
-
+    """Write report.md, report.html, results.json, the figures and the videos into ``out``."""
     paper = paper_values()
-    seeds = results["seeds"]
-    runs = {m: [s["runs"][m] for s in seeds] for m in METHODS}
-    vruns = {m: [s["runs"][f"vessel_{m}"] for s in seeds] for m in METHODS}
-    conv = {m: [write_convergence(Path(r))["episode_reward"]["converged_at_step"] for r in runs[m]] for m in METHODS}
-    ns_after = {m: [_ns_after(r, c) for r, c in zip(runs[m], conv[m], strict=True)] for m in METHODS}
-    ratio = [(cp / cj) if cp and cj else float("nan") for cp, cj in zip(conv["ppo"], conv["jedp"], strict=True)]
+    data = StudyData.from_results(results)
+    _write_figures(out, data, paper)
+    videos = record_videos(out, results, video_steps, video_size)
+    claims = _claims(data, paper)
+    md = _markdown(out, data, paper, claims, videos, info)
+    (out / "report.md").write_text("\n".join(md))
+    summary = {
+        "info": info,
+        "claims": [{"claim": c, "paper": p, "ours": o, "verdict": v} for c, p, o, v in claims],
+        "convergence_steps": data.conv,
+        "convergence_ratio_ppo_over_jedp": data.ratio,
+        "ns_after_convergence": data.ns_after,
+        "best_episode_length_vessel": data.best_len,
+        "seeds": data.seeds,
+        "videos": videos,
+    }
+    (out / "results.json").write_text(json.dumps(summary, indent=1, default=float))
+    _write_html(out, md)
+    return out / "report.md"
 
-    # Figures --------------------------------------------------------------------------------------
+
+def _write_figures(out: Path, data: StudyData, paper: dict) -> None:
+    """Fig. 3a (training curves), Fig. 3b (NS after convergence) and Fig. 5a-c (vessel)."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    _plot_curves(axes[0], runs, "reward", "episode reward (smoothed)", {m: conv[m][0] for m in METHODS})
+    _plot_curves(axes[0], data.runs, "reward", "episode reward (smoothed)", {m: data.conv[m][0] for m in METHODS})
     axes[0].set_title("Fig. 3a: training in the stomach (dashed: convergence, seed 0)")
-    _plot_curves(axes[1], runs, "success", "success rate (smoothed)")
+    _plot_curves(axes[1], data.runs, "success", "success rate (smoothed)")
     axes[1].set_title("training success rate")
     fig.tight_layout()
     fig.savefig(out / "fig3a_training_curves.png", dpi=110)
@@ -169,7 +245,7 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
 
     fig, ax = plt.subplots(figsize=(5, 4))
     x = np.arange(2)
-    ours = [bootstrap_ci(ns_after[m])[0] for m in METHODS]
+    ours = [bootstrap_ci(data.ns_after[m])[0] for m in METHODS]
     ax.bar(x - 0.2, ours, 0.4, label="ours", color=[COLOR[m] for m in METHODS])
     ax.bar(x + 0.2, [paper["ns_after_convergence"][m] for m in METHODS], 0.4, label="paper", color="gray")
     ax.set_xticks(x, [LABEL[m] for m in METHODS])
@@ -181,18 +257,15 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
     plt.close(fig)
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-    _plot_curves(axes[0], vruns, "reward", "episode reward (smoothed)")
+    _plot_curves(axes[0], data.vessel_runs, "reward", "episode reward (smoothed)")
     axes[0].set_title("Fig. 5a: fine-tuning in the vessel")
-    best_len = {m: [_best_episode_length(r) for r in vruns[m]] for m in METHODS}
-    axes[1].bar(x, [bootstrap_ci(best_len[m])[0] for m in METHODS], color=[COLOR[m] for m in METHODS])
+    axes[1].bar(x, [bootstrap_ci(data.best_len[m])[0] for m in METHODS], color=[COLOR[m] for m in METHODS])
     axes[1].set_xticks(x, [LABEL[m] for m in METHODS])
     axes[1].set_ylabel("best average episode length")
     axes[1].set_title("Fig. 5b: best average episode length")
-    zs = {m: [s["vessel"][m]["zero_shot"]["SR"] for s in seeds] for m in METHODS}
-    ft = {m: [s["vessel"][m]["finetuned"]["SR"] for s in seeds] for m in METHODS}
     axes[2].bar(
         x - 0.2,
-        [bootstrap_ci(zs[m])[0] for m in METHODS],
+        [bootstrap_ci(data.zero_shot[m])[0] for m in METHODS],
         0.4,
         label="zero-shot",
         color="lightgray",
@@ -200,7 +273,11 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
         linewidth=2,
     )
     axes[2].bar(
-        x + 0.2, [bootstrap_ci(ft[m])[0] for m in METHODS], 0.4, label="fine-tuned", color=[COLOR[m] for m in METHODS]
+        x + 0.2,
+        [bootstrap_ci(data.finetuned[m])[0] for m in METHODS],
+        0.4,
+        label="fine-tuned",
+        color=[COLOR[m] for m in METHODS],
     )
     axes[2].set_xticks(x, [LABEL[m] for m in METHODS])
     axes[2].set_ylabel("SR on vessel targetlist_B (%)")
@@ -210,120 +287,120 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
     fig.savefig(out / "fig5_vessel.png", dpi=110)
     plt.close(fig)
 
-    videos = record_videos(out, results, video_steps, video_size)
 
-    # Tables ---------------------------------------------------------------------------------------
-    def metric_vals(getter, m, k):
-        return [getter(s)[m][k] for s in seeds]
+def _table1(s: dict) -> dict:
+    return s["table1"]
 
-    def table(getter, paper_rows, ym) -> list[str]:
-        lines = [
-            "| Policy | YM | SR [%] | AE [mm] | NS | TL [mm] (probes) | paper SR / AE / NS / TL |",
-            "|---|---|---|---|---|---|---|",
-        ]
-        for m in METHODS:
-            v = {k: metric_vals(getter, m, k) for k in (*METRICS, "TL_probe")}
-            p = paper_rows[m]
-            lines.append(
-                f"| {LABEL[m]} | {ym} | {cell(v['SR'])} | {cell(v['AE'], 2)} | {cell(v['NS'])} | "
-                f"{cell(v['TL'])} ({cell(v['TL_probe'])}) | {p['SR']:g} / {p['AE']:g} / {p['NS']:g} / {p['TL']:g} |"
-            )
-        return lines
 
-    def diffs(getter, k):
-        return [getter(s)["jedp"][k] - getter(s)["ppo"][k] for s in seeds]
+def _vessel_zero_shot(s: dict) -> dict:
+    return {m: s["vessel"][m]["zero_shot"] for m in METHODS}
 
-    t1 = lambda s: s["table1"]
-    claims = []
 
-    def claim(text, paper_txt, ours_txt, v):
-        claims.append((text, paper_txt, ours_txt, v))
+def _vessel_finetuned(s: dict) -> dict:
+    return {m: s["vessel"][m]["finetuned"] for m in METHODS}
 
-    claim(
-        "JEDP-RL converges faster than PPO-RL",
-        "3.2x (0.36M vs 1.12M steps)",
-        f"ratio PPO/JEDP {cell(ratio, 2)} (PPO {cell(conv['ppo'], 0)}, JEDP {cell(conv['jedp'], 0)} steps)",
-        verdict([r - 1 for r in ratio], +1),
-    )
-    claim(
-        "JEDP-RL needs fewer navigation steps after convergence",
-        "26 vs 32.5 (-25 %)",
-        f"{cell(ns_after['jedp'])} vs {cell(ns_after['ppo'])}",
-        verdict([j - p for j, p in zip(ns_after["jedp"], ns_after["ppo"], strict=True)], -1),
-    )
-    claim(
-        "Table I: JEDP-RL SR >= PPO-RL SR on unseen targets",
-        "100 vs 99 %",
-        f"{cell(metric_vals(t1, 'jedp', 'SR'))} vs {cell(metric_vals(t1, 'ppo', 'SR'))} %",
-        verdict([d + 1e-9 for d in diffs(t1, "SR")], +1),
-    )
-    claim(
-        "Table I: JEDP-RL has lower average error",
-        "1.83 vs 2.20 mm",
-        f"{cell(metric_vals(t1, 'jedp', 'AE'), 2)} vs {cell(metric_vals(t1, 'ppo', 'AE'), 2)} mm",
-        verdict(diffs(t1, "AE"), -1),
-    )
-    claim(
-        "Table I: JEDP-RL's trajectory is slightly longer (probes)",
-        "21.39 vs 19.55 mm (+9.4 %)",
-        f"{cell(metric_vals(t1, 'jedp', 'TL'))} vs {cell(metric_vals(t1, 'ppo', 'TL'))} mm",
-        verdict(diffs(t1, "TL"), +1),
-    )
+
+def _claims(data: StudyData, paper: dict) -> list[tuple[str, str, str, str]]:
+    """The paper's claims one by one: (claim, paper's numbers, ours, verdict)."""
+    conv, ns_after, best_len, t1 = data.conv, data.ns_after, data.best_len, _table1
+    claims = [
+        (
+            "JEDP-RL converges faster than PPO-RL",
+            "3.2x (0.36M vs 1.12M steps)",
+            f"ratio PPO/JEDP {cell(data.ratio, 2)} (PPO {cell(conv['ppo'], 0)}, JEDP {cell(conv['jedp'], 0)} steps)",
+            verdict([r - 1 for r in data.ratio], +1),
+        ),
+        (
+            "JEDP-RL needs fewer navigation steps after convergence",
+            "26 vs 32.5 (-25 %)",
+            f"{cell(ns_after['jedp'])} vs {cell(ns_after['ppo'])}",
+            verdict([j - p for j, p in zip(ns_after["jedp"], ns_after["ppo"], strict=True)], -1),
+        ),
+        (
+            "Table I: JEDP-RL SR >= PPO-RL SR on unseen targets",
+            "100 vs 99 %",
+            f"{cell(data.metric(t1, 'jedp', 'SR'))} vs {cell(data.metric(t1, 'ppo', 'SR'))} %",
+            verdict([d + 1e-9 for d in data.diffs(t1, "SR")], +1),
+        ),
+        (
+            "Table I: JEDP-RL has lower average error",
+            "1.83 vs 2.20 mm",
+            f"{cell(data.metric(t1, 'jedp', 'AE'), 2)} vs {cell(data.metric(t1, 'ppo', 'AE'), 2)} mm",
+            verdict(data.diffs(t1, "AE"), -1),
+        ),
+        (
+            "Table I: JEDP-RL's trajectory is slightly longer (probes)",
+            "21.39 vs 19.55 mm (+9.4 %)",
+            f"{cell(data.metric(t1, 'jedp', 'TL'))} vs {cell(data.metric(t1, 'ppo', 'TL'))} mm",
+            verdict(data.diffs(t1, "TL"), +1),
+        ),
+    ]
     for cond in paper["table2"]:
         if cond == "source":
             continue
         g = lambda s, c=cond: s["table2"][c]
         pj, pp = paper["table2"][cond]["jedp"]["SR"], paper["table2"][cond]["ppo"]["SR"]
-        claim(
-            f"Table II {cond}: JEDP-RL SR > PPO-RL SR",
-            f"{pj:g} vs {pp:g} %",
-            f"{cell(metric_vals(g, 'jedp', 'SR'))} vs {cell(metric_vals(g, 'ppo', 'SR'))} %",
-            verdict(diffs(g, "SR"), +1),
+        claims.append(
+            (
+                f"Table II {cond}: JEDP-RL SR > PPO-RL SR",
+                f"{pj:g} vs {pp:g} %",
+                f"{cell(data.metric(g, 'jedp', 'SR'))} vs {cell(data.metric(g, 'ppo', 'SR'))} %",
+                verdict(data.diffs(g, "SR"), +1),
+            )
         )
-    vz = lambda s: {m: s["vessel"][m]["zero_shot"] for m in METHODS}
-    vf = lambda s: {m: s["vessel"][m]["finetuned"] for m in METHODS}
-    claim(
-        "Vessel zero-shot: JEDP-RL SR > PPO-RL SR",
-        "+11 points",
-        f"{cell(metric_vals(vz, 'jedp', 'SR'))} vs {cell(metric_vals(vz, 'ppo', 'SR'))} %",
-        verdict(diffs(vz, "SR"), +1),
+    vz, vf = _vessel_zero_shot, _vessel_finetuned
+    claims += [
+        (
+            "Vessel zero-shot: JEDP-RL SR > PPO-RL SR",
+            "+11 points",
+            f"{cell(data.metric(vz, 'jedp', 'SR'))} vs {cell(data.metric(vz, 'ppo', 'SR'))} %",
+            verdict(data.diffs(vz, "SR"), +1),
+        ),
+        (
+            "Vessel fine-tuned: JEDP-RL SR > PPO-RL SR",
+            "83 vs 50 %",
+            f"{cell(data.metric(vf, 'jedp', 'SR'))} vs {cell(data.metric(vf, 'ppo', 'SR'))} %",
+            verdict(data.diffs(vf, "SR"), +1),
+        ),
+        (
+            "Fine-tuning: PPO-RL's best average episode length is longer than JEDP-RL's",
+            "+19 %",
+            f"{cell(best_len['ppo'])} vs {cell(best_len['jedp'])} steps",
+            verdict([p - j for p, j in zip(best_len["ppo"], best_len["jedp"], strict=True)], +1),
+        ),
+    ]
+    up = {m: data.branch_sr(m, "finetuned", "upper") for m in METHODS}
+    lo = {m: data.branch_sr(m, "finetuned", "lower") for m in METHODS}
+    imbalance = {m: [abs(u - w) for u, w in zip(up[m], lo[m], strict=True)] for m in METHODS}
+    claims.append(
+        (
+            "Vessel fine-tuned: JEDP-RL is more balanced across branches (|SR_up - SR_low| smaller)",
+            "PPO 82/7 %, JEDP 82/69 %",
+            f"PPO {cell(up['ppo'])}/{cell(lo['ppo'])} %, JEDP {cell(up['jedp'])}/{cell(lo['jedp'])} %",
+            verdict([j - p for j, p in zip(imbalance["jedp"], imbalance["ppo"], strict=True)], -1),
+        )
     )
-    claim(
-        "Vessel fine-tuned: JEDP-RL SR > PPO-RL SR",
-        "83 vs 50 %",
-        f"{cell(metric_vals(vf, 'jedp', 'SR'))} vs {cell(metric_vals(vf, 'ppo', 'SR'))} %",
-        verdict(diffs(vf, "SR"), +1),
-    )
-    claim(
-        "Fine-tuning: PPO-RL's best average episode length is longer than JEDP-RL's",
-        "+19 %",
-        f"{cell(best_len['ppo'])} vs {cell(best_len['jedp'])} steps",
-        verdict([p - j for p, j in zip(best_len["ppo"], best_len["jedp"], strict=True)], +1),
-    )
+    return claims
 
-    def branch_vals(m, which, b):
-        out_v = []
-        for s in seeds:
-            pb = s["vessel"][m][f"{which}_branch"]
-            out_v.append(pb[b]["SR"] if pb else float("nan"))
-        return out_v
 
-    imbalance = {
-        m: [
-            abs(u - lo)
-            for u, lo in zip(branch_vals(m, "finetuned", "upper"), branch_vals(m, "finetuned", "lower"), strict=True)
-        ]
-        for m in METHODS
-    }
-    claim(
-        "Vessel fine-tuned: JEDP-RL is more balanced across branches (|SR_up - SR_low| smaller)",
-        "PPO 82/7 %, JEDP 82/69 %",
-        f"PPO {cell(branch_vals('ppo', 'finetuned', 'upper'))}/{cell(branch_vals('ppo', 'finetuned', 'lower'))} %, "
-        f"JEDP {cell(branch_vals('jedp', 'finetuned', 'upper'))}/{cell(branch_vals('jedp', 'finetuned', 'lower'))} %",
-        verdict([j - p for j, p in zip(imbalance["jedp"], imbalance["ppo"], strict=True)], -1),
-    )
+def _metrics_table(data: StudyData, getter, paper_rows: dict, ym: int) -> list[str]:
+    """Markdown rows of SR/AE/NS/TL per method for one evaluation, beside the paper's values."""
+    lines = [
+        "| Policy | YM | SR [%] | AE [mm] | NS | TL [mm] (probes) | paper SR / AE / NS / TL |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for m in METHODS:
+        v = {k: data.metric(getter, m, k) for k in (*METRICS, "TL_probe")}
+        p = paper_rows[m]
+        lines.append(
+            f"| {LABEL[m]} | {ym} | {cell(v['SR'])} | {cell(v['AE'], 2)} | {cell(v['NS'])} | "
+            f"{cell(v['TL'])} ({cell(v['TL_probe'])}) | {p['SR']:g} / {p['AE']:g} / {p['NS']:g} / {p['TL']:g} |"
+        )
+    return lines
 
-    # Markdown -------------------------------------------------------------------------------------
+
+def _markdown(out: Path, data: StudyData, paper: dict, claims: list, videos: list[str], info: dict) -> list[str]:
+    conv, ns_after = data.conv, data.ns_after
     md = [
         "# JEDP-RL study report",
         "",
@@ -348,14 +425,14 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
         "![training curves](fig3a_training_curves.png)",
         "",
         f"Steps to convergence (definition in `jedp.train.convergence`): PPO-RL {cell(conv['ppo'], 0)}, "
-        f"JEDP-RL {cell(conv['jedp'], 0)}; ratio {cell(ratio, 2)} (paper 1.12M / 0.36M = 3.2). "
+        f"JEDP-RL {cell(conv['jedp'], 0)}; ratio {cell(data.ratio, 2)} (paper 1.12M / 0.36M = 3.2). "
         f"NS after convergence: PPO-RL {cell(ns_after['ppo'])}, JEDP-RL {cell(ns_after['jedp'])} (paper 32.5 / 26).",
         "",
         "![NS after convergence](fig3b_navigation_steps.png)",
         "",
         "## Table I — training environment, targetlist_B",
         "",
-        *table(t1, paper["table1"], 15000),
+        *_metrics_table(data, _table1, paper["table1"], 15000),
         "",
         "## Table II — generalization",
         "",
@@ -366,7 +443,8 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
         "robot_E_25000": ("robot E = 25000", 25000),
     }
     for cond, (title, ym) in names.items():
-        md += [f"**{title}**", "", *table(lambda s, c=cond: s["table2"][c], paper["table2"][cond], ym), ""]
+        table = _metrics_table(data, lambda s, c=cond: s["table2"][c], paper["table2"][cond], ym)
+        md += [f"**{title}**", "", *table, ""]
     md += [
         "## Vessel — zero-shot and fine-tuned (targetlist_B)",
         "",
@@ -375,11 +453,11 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
         "|---|---|---|---|---|---|",
     ]
     for m in METHODS:
-        up, lo = branch_vals(m, "finetuned", "upper"), branch_vals(m, "finetuned", "lower")
+        up, lo = data.branch_sr(m, "finetuned", "upper"), data.branch_sr(m, "finetuned", "lower")
         ratios = [u / lw if lw else float("nan") for u, lw in zip(up, lo, strict=True)]
         md.append(
-            f"| {LABEL[m]} | {cell(zs[m])} | {cell(ft[m])} | {cell(up)} / {cell(lo)} | {cell(ratios, 2)} | "
-            f"{cell(best_len[m])} |"
+            f"| {LABEL[m]} | {cell(data.zero_shot[m])} | {cell(data.finetuned[m])} | {cell(up)} / {cell(lo)} | "
+            f"{cell(ratios, 2)} | {cell(data.best_len[m])} |"
         )
     md += [
         "",
@@ -397,7 +475,7 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
         "| stage | run folder (config.yaml + command.txt inside) |",
         "|---|---|",
     ]
-    for s in seeds:
+    for s in data.seeds:
         for k, r in s["runs"].items():
             md.append(f"| seed {s['seed']} {k} | `{Path(r).relative_to(out) if Path(r).is_relative_to(out) else r}` |")
     md += [
@@ -406,20 +484,7 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
         "their outputs.",
         "",
     ]
-    (out / "report.md").write_text("\n".join(md))
-    summary = {
-        "info": info,
-        "claims": [{"claim": c, "paper": p, "ours": o, "verdict": v} for c, p, o, v in claims],
-        "convergence_steps": conv,
-        "convergence_ratio_ppo_over_jedp": ratio,
-        "ns_after_convergence": ns_after,
-        "best_episode_length_vessel": best_len,
-        "seeds": seeds,
-        "videos": videos,
-    }
-    (out / "results.json").write_text(json.dumps(summary, indent=1, default=float))
-    _write_html(out, md)
-    return out / "report.md"
+    return md
 
 
 def _write_html(out: Path, md: list[str]) -> None:
