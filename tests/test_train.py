@@ -253,7 +253,8 @@ def test_thread_vec_env_matches_the_sequential_one(method):
     assert results["dummy"][1].any(), "the run should cross an episode end"
     for kind in ("thread", "subproc"):
         for a, b in zip(results["dummy"][0], results[kind][0], strict=True):
-            np.testing.assert_array_equal(a, b)
+            # SubprocVecEnv stacks rewards as float64, DummyVecEnv stores float32: compare in float32.
+            np.testing.assert_array_equal(np.asarray(a, np.float32), np.asarray(b, np.float32))
         np.testing.assert_array_equal(results["dummy"][1], results[kind][1])
 
 
