@@ -108,8 +108,22 @@ def main() -> None:
 
 
 def _cli_suffix(args: argparse.Namespace) -> str:
-    defaults = {"steps": 16384, "repeats": 3}
-    parts = [f" --{k} {getattr(args, k)}" for k, v in defaults.items() if getattr(args, k) != v]
+    """The non-default arguments, so that the recorded command reproduces the table."""
+    cores = os.cpu_count() or 1
+    defaults = {
+        "steps": 16384,
+        "n_envs": [cores],
+        "vec_env": ["thread", "subproc"],
+        "methods": ["ppo", "jedp"],
+        "repeats": 3,
+        "out": "benchmarks/results/train_throughput.md",
+    }
+    parts = []
+    for key, default in defaults.items():
+        value = getattr(args, key)
+        if value != default:
+            shown = " ".join(map(str, value)) if isinstance(value, list) else value
+            parts.append(f" --{key.replace('_', '-')} {shown}")
     return "".join(parts)
 
 
