@@ -11,6 +11,7 @@ Everything a stage produces is recorded in ``DIR/state.json`` as soon as it exis
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import time
@@ -87,8 +88,9 @@ def _train_stage(study: Study, key: str, cfg: TrainConfig, progress) -> Path:
     if key in runs and (Path(runs[key]) / "config.yaml").exists():
         run = Path(runs[key])
         summary = run / "summary.json"
-        if summary.exists() and json.loads(summary.read_text())["num_timesteps"] >= cfg.steps:
-            progress.advance_steps(cfg.steps)
+        done = json.loads(summary.read_text())["num_timesteps"] if summary.exists() else 0
+        if done >= cfg.steps:
+            progress.advance_steps(done)
             return run
         progress.stage(f"resume {key}")
         return train(cfg, resume=run, progress_bar=False, argv=progress.argv, on_step=progress.advance_steps)
@@ -114,6 +116,14 @@ def _eval_stage(study: Study, key: str, run: Path, progress, **kwargs) -> dict:
     evals[key] = str(out)
     study.save()
     return res
+
+
+def _steps_trained(env_id: str, steps: int, n_envs: int) -> int:
+    """PPO stops after the rollout that reaches ``steps``: the env steps a run of ``steps`` really takes."""
+    from jedp.train.hyperparams import load_hyperparams
+
+    rollout = int(load_hyperparams(env_id)["ppo"].get("n_steps", 2048)) * n_envs
+    return math.ceil(steps / rollout) * rollout
 
 
 class Progress:
@@ -149,11 +159,12 @@ def reproduce(budget: str = "quick", seeds: int = 1, out: Path = Path("reports/s
     out = Path(out)
     study = Study(out, budget, seeds)
     n_eval = 2 * (1 + len(TABLE2) + 2)  # Table I, Table II, vessel zero-shot and fine-tuned
-    total = seeds * (2 * b.train_steps + 2 * b.finetune_steps + n_eval * b.eval_steps)
+    n_envs = os.cpu_count() or 1
+    trained = _steps_trained(STOMACH, b.train_steps, n_envs) + _steps_trained(VESSEL, b.finetune_steps, n_envs)
+    total = seeds * (2 * trained + n_eval * b.eval_steps)
     progress = Progress(total, argv or sys.argv)
     t0 = time.time()
     runs_dir = out / "runs"
-    n_envs = os.cpu_count() or 1
 
     def run_cfg(method: str, seed: int, **kw: Any) -> TrainConfig:
         return TrainConfig(
