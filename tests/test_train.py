@@ -258,15 +258,20 @@ def test_thread_vec_env_matches_the_sequential_one(method):
         np.testing.assert_array_equal(results["dummy"][1], results[kind][1])
 
 
-def test_thread_vec_env_raises_what_a_step_raises():
+@pytest.mark.parametrize("bad_env", [0, 1], ids=["calling-thread", "pool-thread"])
+def test_thread_vec_env_raises_what_a_step_raises(bad_env):
+    """A failing step raises from ``step`` whichever thread ran it, and the env stays usable after a reset."""
     from jedp.train.runner import make_vec_env
 
     venv = make_vec_env(TrainConfig(method="ppo", n_envs=2, vec_env="thread"))
     venv.reset()
     bad = np.zeros((2, 5), np.float32)
-    bad[1, 0] = np.nan
+    bad[bad_env, 0] = np.nan
     with pytest.raises(ValueError, match="finite"):
         venv.step(bad)
+    venv.reset()
+    obs, *_ = venv.step(np.zeros((2, 5), np.float32))
+    assert np.isfinite(obs).all()
     venv.close()
 
 

@@ -58,9 +58,13 @@ class ThreadVecEnv(DummyVecEnv):
 
     def step_wait(self) -> VecEnvStepReturn:
         futures = [self._pool.submit(self._step_many, share) for share in self._delegated]
-        self._step_many(self._own)
-        for f in futures:
-            f.result()  # re-raises an exception a step raised (e.g. an invalid action)
+        try:
+            self._step_many(self._own)
+        finally:
+            # Never leave a thread stepping when this returns or raises; result() re-raises what a
+            # delegated step raised (e.g. an invalid action).
+            for f in futures:
+                f.result()
         # Every env.step returns a fresh info dict, so a shallow list copy is as safe as DummyVecEnv's
         # deepcopy and much cheaper.
         return self._obs_from_buf(), np.copy(self.buf_rews), np.copy(self.buf_dones), list(self.buf_infos)
