@@ -275,14 +275,14 @@ class EndoscopePhysics:
         if self._control_spec & mujoco.mjtState.mjSTATE_XFRC_APPLIED:
             xfrc = controls[:, m.nu + m.nv :].reshape(n, m.nbody, 6)
             link_pos = self.data.xpos[self.link_bodies].copy()
-        rows = max(1, 480 // max(len(self.wall_dof), 3 * len(self.link_bodies)))
-        for i in range(0, n, rows):
-            chunk = slice(i, min(n, i + rows))
+        for chunk in _row_chunks(n, len(self.wall_dof)):
             qfrc[chunk, self._wall_dofs] = self.anatomy.wall_motion_signals(times[chunk]) @ self._wall_load_basis
-            if xfrc is not None:
+        if xfrc is not None:
+            for chunk in _row_chunks(n, 3 * len(self.link_bodies)):
                 forces = self.anatomy.link_forces_n(times[chunk], link_pos)
-                if forces is not None:
-                    xfrc[chunk, self.link_bodies, :3] = forces
+                if forces is None:
+                    break
+                xfrc[chunk, self.link_bodies, :3] = forces
         return controls
 
     def _substep_counts(self, n: int) -> np.ndarray:
@@ -385,6 +385,13 @@ class EndoscopePhysics:
     def wall_positions_m(self) -> np.ndarray:
         """Radial displacement of every wall patch (m, inward positive)."""
         return self.data.qpos[self.wall_qpos].copy()
+
+
+def _row_chunks(n_rows: int, row_width: int, max_elements: int = 480) -> Iterator[slice]:
+    """Slices of at most ``max_elements`` elements over ``n_rows`` rows (numpy keeps the GIL below 500)."""
+    rows = max(1, max_elements // max(row_width, 1))
+    for i in range(0, n_rows, rows):
+        yield slice(i, min(n_rows, i + rows))
 
 
 def bend_angle_deg(physics: EndoscopePhysics) -> float:
