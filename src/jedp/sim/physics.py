@@ -168,13 +168,11 @@ class EndoscopePhysics:
         self.setpoint_mm[:] = 0.0
         self.tip_path_mm = 0.0
         self.unstable_reason = None
+        self._slewing = False
         self._apply_setpoint()
         d.qpos[self.wall_qpos] = self.anatomy.wall_displacement_m(self.time_offset_s)
-        t = self.time_s
-        d.qfrc_applied[self._wall_dofs] = self.anatomy.wall_motion_signals(t) @ self._wall_load_basis
-        forces = self.anatomy.link_forces_n(t, d.xpos[self.link_bodies])
-        if forces is not None:
-            d.xfrc_applied[self.link_bodies, :3] = forces
+        # The loads of the first substep, so that the initial observation sees them (same plan as step).
+        mujoco.mj_setState(m, d, self._plan_controls(1)[0], self._control_spec)
         mujoco.mj_forward(m, d)
 
     def save_state(self) -> PhysicsState:
