@@ -1,10 +1,10 @@
 """A vectorized env that steps its environments in parallel threads of the training process.
 
-MuJoCo's ``mj_step`` releases the GIL, and most of an RL step is spent inside it, so threads run the
-environments' physics in parallel on all cores just as SB3's ``SubprocVecEnv`` does, but without pipes,
-pickling or worker processes: observations and infos never leave the process. On the 2-core reference
-machine this trains PPO-RL ~1.5x faster than ``SubprocVecEnv`` with the same number of envs
-(``benchmarks/train_throughput.py`` times both).
+The physics runs each control period as one ``mujoco.rollout`` call, which releases the GIL, and most of
+an RL step is spent inside it, so threads run the environments' physics in parallel on all cores just as
+SB3's ``SubprocVecEnv`` does, but without pipes, pickling or worker processes: observations and infos never
+leave the process. On the 2-core reference machine this trains PPO-RL ~1.1x faster than ``SubprocVecEnv``
+with the same number of envs, and JEDP-RL about as fast (``benchmarks/train_throughput.py`` times both).
 
 Each environment owns its own ``MjModel``/``MjData`` and is only ever touched by one thread at a time,
 so the results are identical to ``DummyVecEnv``'s for the same seeds (a test checks it).
