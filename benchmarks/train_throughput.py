@@ -89,7 +89,7 @@ def main() -> None:
         f"MuJoCo {mujoco.__version__}. JEDP/Stomach-v0, hyperparameters jedp/data/ppo.yml (n_steps 512 per env, "
         f"10 epochs, batch 256), one torch thread. {args.repeats} interleaved repeats per row; load average "
         f"at start {load_start[0]:.2f}, benchmark wall time {(time.time() - t_start) / 60:.1f} min.",
-        f"Command: `python benchmarks/train_throughput.py{_cli_suffix(args)}`",
+        f"Command: `python benchmarks/train_throughput.py{_cli_suffix(ap, args)}`",
         "",
         "| method | vec env | envs | steps | steps/s (median) | range | target |",
         "|---|---|---|---|---|---|---|",
@@ -107,21 +107,11 @@ def main() -> None:
     print("\n".join(lines))
 
 
-def _cli_suffix(args: argparse.Namespace) -> str:
-    """The non-default arguments, so that the recorded command reproduces the table."""
-    cores = os.cpu_count() or 1
-    defaults = {
-        "steps": 16384,
-        "n_envs": [cores],
-        "vec_env": ["thread", "subproc"],
-        "methods": ["ppo", "jedp"],
-        "repeats": 3,
-        "out": "benchmarks/results/train_throughput.md",
-    }
+def _cli_suffix(ap: argparse.ArgumentParser, args: argparse.Namespace) -> str:
+    """The arguments that differ from the parser's defaults, so that the recorded command reproduces the table."""
     parts = []
-    for key, default in defaults.items():
-        value = getattr(args, key)
-        if value != default:
+    for key, value in vars(args).items():
+        if value != ap.get_default(key):
             shown = " ".join(map(str, value)) if isinstance(value, list) else value
             parts.append(f" --{key.replace('_', '-')} {shown}")
     return "".join(parts)
