@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 
 import matplotlib
@@ -9,6 +10,24 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+
+
+def set_rate_ylim(ax, values: Iterable[float], full: float = 1.0) -> None:
+    """Start a rate axis at 0 and show at least its full scale (``full``: 1 or 100 %).
+
+    Rates are never negative, yet an all-zero panel gets matplotlib's default window of -0.04 to 0.04; a
+    fixed 0-to-full axis also makes panels comparable. 5 % headroom keeps a curve at the top off the frame.
+    """
+    finite = [float(v) for v in values if v is not None and np.isfinite(v)]
+    ax.set_ylim(0.0, max([full, *finite]) * 1.05)
+
+
+def annotate_bars(ax, xs: Iterable[float], values: Iterable[float], fmt: str = "{:.1f}") -> None:
+    """Write each bar's value on top of it, or "n/a" at its base where the value is missing: a NaN bar is
+    drawn as nothing, which would otherwise leave a legend entry with no bar and no explanation."""
+    for x, v in zip(xs, values, strict=True):
+        ok = v is not None and np.isfinite(v)
+        ax.text(x, v if ok else 0.0, fmt.format(v) if ok else "n/a", ha="center", va="bottom", fontsize=8)
 
 
 def try_render(env, camera: str = "side") -> np.ndarray | None:

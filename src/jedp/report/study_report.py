@@ -14,6 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from jedp.report.figures import annotate_bars, set_rate_ylim
 from jedp.train.callbacks import read_episodes
 from jedp.train.convergence import smooth
 
@@ -51,11 +52,18 @@ def cell(values, digits: int = 1) -> str:
 
 
 def verdict(diffs, direction: int) -> str:
-    """Does the per-seed difference (jedp - ppo) have the claimed sign (+1 / -1)?"""
+    """Does the per-seed difference (jedp - ppo) have the claimed sign (+1 / -1)?
+
+    A tie (every difference exactly 0, e.g. 0 % vs 0 % SR at a tiny budget) is never support, not even for a
+    ">=" claim: the paper's claims are that JEDP-RL does better, and equal numbers show no such thing.
+    """
     m, lo, hi = bootstrap_ci(diffs)
     if not np.isfinite(m):
         return "no data"
-    n = sum(1 for d in diffs if d is not None and np.isfinite(d))
+    finite = [d for d in diffs if d is not None and np.isfinite(d)]
+    n = len(finite)
+    if all(d == 0 for d in finite):
+        return "not supported (tie" + (", 1 seed, no CI)" if n == 1 else ")")
     if n == 1:
         return ("supported" if m * direction > 0 else "not supported") + " (1 seed, no CI)"
     if (lo * direction > 0) and (hi * direction > 0):
@@ -73,7 +81,11 @@ def _curve(run_dir: str, key: str = "reward"):
     return steps, vals
 
 
-def _plot_curves(ax, runs_by_method: dict[str, list[str]], key: str, ylabel: str, conv=None) -> None:
+def _plot_curves(
+    ax, runs_by_method: dict[str, list[str]], key: str, ylabel: str, conv=None, *, rate: bool = False
+) -> None:
+    """Smoothed ``key`` against steps, mean over runs (band: min-max) per method; ``rate``: a 0-1 quantity."""
+    plotted: list[float] = []
     for m, runs in runs_by_method.items():
         grid = None
         ys = []
@@ -88,11 +100,14 @@ def _plot_curves(ax, runs_by_method: dict[str, list[str]], key: str, ylabel: str
         if not ys:
             continue
         y = np.array(ys)
+        plotted.append(float(y.max()))
         ax.plot(grid, y.mean(0), color=COLOR[m], label=LABEL[m])
         if len(ys) > 1:
             ax.fill_between(grid, y.min(0), y.max(0), color=COLOR[m], alpha=0.2)
         if conv and m in conv and conv[m] is not None:
             ax.axvline(conv[m], color=COLOR[m], ls="--", lw=1)
+    if rate:
+        set_rate_ylim(ax, plotted)
     ax.set_xlabel("environment steps")
     ax.set_ylabel(ylabel)
     ax.legend()
@@ -234,58 +249,69 @@ def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100
 
 def _write_figures(out: Path, data: StudyData, paper: dict) -> None:
     """Fig. 3a (training curves), Fig. 3b (NS after convergence) and Fig. 5a-c (vessel)."""
+    for name, fig in (
+        ("fig3a_training_curves.png", _fig3a(data)),
+        ("fig3b_navigation_steps.png", _fig3b(data, paper)),
+        ("fig5_vessel.png", _fig5(data)),
+    ):
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+
+
+def _fig3a(data: StudyData):
+    """Fig. 3a: training curves in the stomach, beside the training success rate."""
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     _plot_curves(axes[0], data.runs, "reward", "episode reward (smoothed)", {m: data.conv[m][0] for m in METHODS})
     axes[0].set_title("Fig. 3a: training in the stomach (dashed: convergence, seed 0)")
-    _plot_curves(axes[1], data.runs, "success", "success rate (smoothed)")
+    _plot_curves(axes[1], data.runs, "success", "success rate (smoothed)", rate=True)
     axes[1].set_title("training success rate")
-    fig.tight_layout()
-    fig.savefig(out / "fig3a_training_curves.png", dpi=110)
-    plt.close(fig)
+    return fig
 
+
+def _fig3b(data: StudyData, paper: dict):
+    """Fig. 3b: navigation steps after convergence, ours (value or n/a written on each bar) beside the paper's."""
     fig, ax = plt.subplots(figsize=(5, 4))
     x = np.arange(2)
     ours = [bootstrap_ci(data.ns_after[m])[0] for m in METHODS]
     ax.bar(x - 0.2, ours, 0.4, label="ours", color=[COLOR[m] for m in METHODS])
+    annotate_bars(ax, x - 0.2, ours)
     ax.bar(x + 0.2, [paper["ns_after_convergence"][m] for m in METHODS], 0.4, label="paper", color="gray")
     ax.set_xticks(x, [LABEL[m] for m in METHODS])
     ax.set_ylabel("navigation steps after convergence")
     ax.set_title("Fig. 3b: NS after convergence")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "fig3b_navigation_steps.png", dpi=110)
-    plt.close(fig)
+    return fig
 
+
+def _fig5(data: StudyData):
+    """Fig. 5a-c: fine-tuning curves in the vessel, best average episode length, zero-shot vs fine-tuned SR."""
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    x = np.arange(2)
     _plot_curves(axes[0], data.vessel_runs, "reward", "episode reward (smoothed)")
     axes[0].set_title("Fig. 5a: fine-tuning in the vessel")
     axes[1].bar(x, [bootstrap_ci(data.best_len[m])[0] for m in METHODS], color=[COLOR[m] for m in METHODS])
     axes[1].set_xticks(x, [LABEL[m] for m in METHODS])
     axes[1].set_ylabel("best average episode length")
     axes[1].set_title("Fig. 5b: best average episode length")
+    zero_shot = [bootstrap_ci(data.zero_shot[m])[0] for m in METHODS]
+    finetuned = [bootstrap_ci(data.finetuned[m])[0] for m in METHODS]
     axes[2].bar(
         x - 0.2,
-        [bootstrap_ci(data.zero_shot[m])[0] for m in METHODS],
+        zero_shot,
         0.4,
         label="zero-shot",
         color="lightgray",
         edgecolor=[COLOR[m] for m in METHODS],
         linewidth=2,
     )
-    axes[2].bar(
-        x + 0.2,
-        [bootstrap_ci(data.finetuned[m])[0] for m in METHODS],
-        0.4,
-        label="fine-tuned",
-        color=[COLOR[m] for m in METHODS],
-    )
+    axes[2].bar(x + 0.2, finetuned, 0.4, label="fine-tuned", color=[COLOR[m] for m in METHODS])
+    set_rate_ylim(axes[2], zero_shot + finetuned, full=100.0)
     axes[2].set_xticks(x, [LABEL[m] for m in METHODS])
     axes[2].set_ylabel("SR on vessel targetlist_B (%)")
     axes[2].set_title("Fig. 5c: zero-shot vs fine-tuned SR")
     axes[2].legend()
-    fig.tight_layout()
-    fig.savefig(out / "fig5_vessel.png", dpi=110)
-    plt.close(fig)
+    return fig
 
 
 def _table1(s: dict) -> dict:
@@ -320,7 +346,7 @@ def _claims(data: StudyData, paper: dict) -> list[tuple[str, str, str, str]]:
             "Table I: JEDP-RL SR >= PPO-RL SR on unseen targets",
             "100 vs 99 %",
             f"{cell(data.metric(t1, 'jedp', 'SR'))} vs {cell(data.metric(t1, 'ppo', 'SR'))} %",
-            verdict([d + 1e-9 for d in data.diffs(t1, "SR")], +1),
+            verdict(data.diffs(t1, "SR"), +1),
         ),
         (
             "Table I: JEDP-RL has lower average error",
@@ -383,6 +409,11 @@ def _claims(data: StudyData, paper: dict) -> list[tuple[str, str, str, str]]:
     return claims
 
 
+def _md_cell(text: str) -> str:
+    """Escape pipes in a table cell: the branch-balance claim's "|SR_up - SR_low|" would split the row."""
+    return text.replace("|", "\\|")
+
+
 def _metrics_table(data: StudyData, getter, paper_rows: dict, ym: int) -> list[str]:
     """Markdown rows of SR/AE/NS/TL per method for one evaluation, beside the paper's values."""
     lines = [
@@ -418,7 +449,7 @@ def _markdown(out: Path, data: StudyData, paper: dict, claims: list, videos: lis
         "",
         "| claim | paper | ours | verdict |",
         "|---|---|---|---|",
-        *[f"| {c} | {p} | {o} | **{v}** |" for c, p, o, v in claims],
+        *[f"| {_md_cell(c)} | {_md_cell(p)} | {_md_cell(o)} | **{_md_cell(v)}** |" for c, p, o, v in claims],
         "",
         "## Training (stomach, E = 15000, targetlist_A)",
         "",
@@ -487,35 +518,21 @@ def _markdown(out: Path, data: StudyData, paper: dict, claims: list, videos: lis
     return md
 
 
-def _write_html(out: Path, md: list[str]) -> None:
-    """A plain HTML page of the report: tables, images and text, without a Markdown dependency."""
-    import html
-    import re
+_STYLE = (
+    "body{font-family:sans-serif;max-width:1100px;margin:auto;padding:0 1em}"
+    "table{border-collapse:collapse;margin:.5em 0}th,td{border:1px solid #ccc;padding:3px 6px}"
+    "th{background:#f3f3f3}img{max-width:100%}code{background:#f3f3f3;padding:0 2px}"
+)
 
-    body, in_table = [], False
-    for line in md:
-        if line.startswith("|"):
-            cells = [c.strip() for c in line.strip("|").split("|")]
-            if all(set(c) <= {"-", ":"} for c in cells):
-                continue
-            if not in_table:
-                body.append("<table>")
-                in_table = True
-            body.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
-            continue
-        if in_table:
-            body.append("</table>")
-            in_table = False
-        img = re.match(r"!\[(.*)\]\((.*)\)", line)
-        if img:
-            body.append(f'<p><img src="{img.group(2)}" alt="{html.escape(img.group(1))}" style="max-width:100%"></p>')
-        elif line.startswith("#"):
-            level = len(line) - len(line.lstrip("#"))
-            body.append(f"<h{level}>{html.escape(line.lstrip('# '))}</h{level}>")
-        elif line:
-            body.append(f"<p>{html.escape(line)}</p>")
-    if in_table:
-        body.append("</table>")
-    style = "body{font-family:sans-serif;max-width:1100px;margin:auto}td{border:1px solid #ccc;padding:3px 6px}"
-    page = f"<!doctype html><html><head><meta charset='utf-8'><title>JEDP-RL report</title><style>{style}</style>"
-    (out / "report.html").write_text(page + "</head><body>" + "\n".join(body) + "</body></html>")
+
+def render_html(md: list[str]) -> str:
+    """The report's Markdown as a standalone HTML page (CommonMark + GitHub tables, raw HTML not passed through)."""
+    from markdown_it import MarkdownIt
+
+    body = MarkdownIt("commonmark", {"html": False}).enable("table").render("\n".join(md))
+    head = f"<meta charset='utf-8'><title>JEDP-RL report</title><style>{_STYLE}</style>"
+    return f"<!doctype html><html><head>{head}</head><body>\n{body}</body></html>\n"
+
+
+def _write_html(out: Path, md: list[str]) -> None:
+    (out / "report.html").write_text(render_html(md))
