@@ -270,11 +270,15 @@ class EndoscopeEnv(gym.Env):
     # ------------------------------------------------------------ helpers
     def _check_action(self, action, clip: bool) -> np.ndarray:
         """Validate an action (shape, finiteness) and optionally clip it to the box; action units."""
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape != (ACT_DIM,):
-            raise ValueError(f"action must have shape ({ACT_DIM},), got {np.shape(action)}")
+        shape = np.shape(action)
+        if shape != (ACT_DIM,):
+            raise ValueError(f"action must have shape ({ACT_DIM},) (C1..C4, M), got shape {shape}")
+        a = np.asarray(action, dtype=np.float64)
         if not np.isfinite(a).all():
-            raise ValueError(f"action must be finite, got {a.tolist()} (NaN/inf in the policy output?)")
+            bad = np.flatnonzero(~np.isfinite(a)).tolist()
+            raise ValueError(
+                f"action must be finite, got {a.tolist()} (non-finite at index {bad}; NaN/inf in the policy output?)"
+            )
         return np.clip(a, -ACTION_LIMIT, ACTION_LIMIT) if clip else a
 
     def _distance_to_target(self) -> float:

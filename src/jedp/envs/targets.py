@@ -56,8 +56,14 @@ def resolve_target_list(anatomy: str, target_list: str | np.ndarray) -> tuple[np
         targets = load_target_lists(anatomy)[key]
         return np.array([t.position_mm for t in targets], float), [t.branch for t in targets]
     arr = np.asarray(target_list, float)
-    if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) == 0 or not np.isfinite(arr).all():
+    if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) == 0:
         raise ValueError(f"an explicit target_list must be a finite (n, 3) array in mm, got shape {arr.shape}")
+    finite = np.isfinite(arr).all(axis=1)
+    if not finite.all():
+        i = int(np.flatnonzero(~finite)[0])
+        n_bad = int((~finite).sum())
+        more = f" ({n_bad} non-finite rows)" if n_bad > 1 else ""
+        raise ValueError(f"target_list must be finite (mm positions), got non-finite row {i}: {arr[i].tolist()}{more}")
     return arr, [None] * len(arr)
 
 

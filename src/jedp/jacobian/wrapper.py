@@ -48,8 +48,15 @@ CONTACT_SLICE = slice(11, 15)
 J_LIMIT = 1e6
 
 
-class JacobianExploration(gym.Wrapper):
-    """Augment observations with the locally estimated deformation Jacobian (JEDP-RL phase 1)."""
+class JacobianExploration(
+    gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    gym.utils.RecordConstructorArgs,
+):
+    """Augment observations with the locally estimated deformation Jacobian (JEDP-RL phase 1).
+
+    It records its constructor arguments (Gymnasium's wrapper convention), so ``env.spec`` lists it in
+    ``additional_wrappers`` and ``gym.make(env.spec)`` rebuilds the same stack.
+    """
 
     def __init__(
         self,
@@ -60,7 +67,7 @@ class JacobianExploration(gym.Wrapper):
         features: str = "all",
         probe_contacts: bool | str = "auto",
     ) -> None:
-        super().__init__(env)
+        gym.Wrapper.__init__(self, env)
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         if features not in FEATURES:
@@ -77,6 +84,10 @@ class JacobianExploration(gym.Wrapper):
         self.mode = mode
         self.features = features
         self.probe_contacts = probe_contacts
+        # Recorded after validation, with the values the wrapper uses, so that the spec rebuilds it exactly.
+        gym.utils.RecordConstructorArgs.__init__(
+            self, delta=self.delta, ridge=self.ridge, mode=mode, features=features, probe_contacts=probe_contacts
+        )
         self._feat = FEATURES[features]
         self.d_a = env.action_space.shape[0]
         self.d_f = self._feat.stop - self._feat.start

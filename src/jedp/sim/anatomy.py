@@ -145,11 +145,13 @@ class StomachConfig:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.peristalsis_scale) and self.peristalsis_scale >= 0):
-            raise ValueError(f"peristalsis_scale must be finite and >= 0, got {self.peristalsis_scale!r}")
+            raise ValueError(f"StomachConfig.peristalsis_scale must be finite and >= 0, got {self.peristalsis_scale!r}")
         if self.peristalsis_period_s <= 0:
-            raise ValueError(f"peristalsis_period_s must be > 0, got {self.peristalsis_period_s!r}")
-        if self.n_rings < 2 or self.n_around < 6:
-            raise ValueError("a stomach needs n_rings >= 2 and n_around >= 6")
+            raise ValueError(f"StomachConfig.peristalsis_period_s must be > 0, got {self.peristalsis_period_s!r}")
+        if self.n_rings < 2:
+            raise ValueError(f"StomachConfig.n_rings must be >= 2, got {self.n_rings!r}")
+        if self.n_around < 6:
+            raise ValueError(f"StomachConfig.n_around must be >= 6, got {self.n_around!r}")
 
 
 class Stomach(Anatomy):
@@ -265,9 +267,9 @@ class VesselConfig:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.peristalsis_scale) and self.peristalsis_scale >= 0):
-            raise ValueError(f"peristalsis_scale must be finite and >= 0, got {self.peristalsis_scale!r}")
+            raise ValueError(f"VesselConfig.peristalsis_scale must be finite and >= 0, got {self.peristalsis_scale!r}")
         if not 5.0 <= self.branch_angle_deg <= 80.0:
-            raise ValueError(f"branch_angle_deg must lie in [5, 80], got {self.branch_angle_deg!r}")
+            raise ValueError(f"VesselConfig.branch_angle_deg must lie in [5, 80], got {self.branch_angle_deg!r}")
 
 
 class Vessel(Anatomy):

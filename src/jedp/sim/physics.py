@@ -43,9 +43,11 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         if not (0 < self.timestep_s <= 0.01):
-            raise ValueError(f"timestep_s must lie in (0, 0.01], got {self.timestep_s!r}")
+            raise ValueError(f"SimConfig.timestep_s must lie in (0, 0.01], got {self.timestep_s!r}")
         if not (self.control_period_s >= self.timestep_s):
-            raise ValueError(f"control_period_s must be >= timestep_s, got {self.control_period_s!r}")
+            raise ValueError(
+                f"SimConfig.control_period_s must be >= timestep_s={self.timestep_s!r}, got {self.control_period_s!r}"
+            )
 
     @property
     def substeps(self) -> int:

@@ -85,25 +85,32 @@ class RobotConfig:
     """Sliding friction coefficient of the robot skin (the SOFA scene uses 0.1)."""
 
     def __post_init__(self) -> None:
-        checks = {
-            "n_links >= 4": self.n_links >= 4,
-            "length_mm > 0": self.length_mm > 0,
-            "radius_mm > 0": self.radius_mm > 0,
-            "young_modulus > 0": self.young_modulus > 0 and math.isfinite(self.young_modulus),
-            "0 <= poisson_ratio < 0.5": 0.0 <= self.poisson_ratio < 0.5,
-            "0 < bending_fraction <= 0.15": 0.0 < self.bending_fraction <= 0.15,
-            "0 < tendon_offset_mm < radius_mm": 0.0 < self.tendon_offset_mm < self.radius_mm,
-            "viscous_time_s > 0": self.viscous_time_s > 0,
-            "density > 0": self.density > 0,
-            "cable_max_mm > 0": self.cable_max_mm > 0,
-            "insertion_max_mm > 0": self.insertion_max_mm > 0,
-        }
-        bad = [name for name, ok in checks.items() if not ok]
+        fin = math.isfinite
+        # (field, rule, ok): one message per violated field, naming the field, the rule and the value.
+        checks = (
+            ("n_links", "be >= 4", self.n_links >= 4),
+            ("length_mm", "be > 0 and finite", fin(self.length_mm) and self.length_mm > 0),
+            ("radius_mm", "be > 0 and finite", fin(self.radius_mm) and self.radius_mm > 0),
+            ("young_modulus", "be > 0 and finite", fin(self.young_modulus) and self.young_modulus > 0),
+            ("poisson_ratio", "lie in [0, 0.5)", 0.0 <= self.poisson_ratio < 0.5),
+            ("bending_fraction", "lie in (0, 0.15]", 0.0 < self.bending_fraction <= 0.15),
+            (
+                "tendon_offset_mm",
+                f"lie in (0, radius_mm={self.radius_mm!r})",
+                0.0 < self.tendon_offset_mm < self.radius_mm,
+            ),
+            ("viscous_time_s", "be > 0 and finite", fin(self.viscous_time_s) and self.viscous_time_s > 0),
+            ("density", "be > 0 and finite", fin(self.density) and self.density > 0),
+            ("cable_max_mm", "be > 0 and finite", fin(self.cable_max_mm) and self.cable_max_mm > 0),
+            ("insertion_max_mm", "be > 0 and finite", fin(self.insertion_max_mm) and self.insertion_max_mm > 0),
+        )
+        bad = [f"RobotConfig.{name} must {rule}, got {getattr(self, name)!r}" for name, rule, ok in checks if not ok]
         if bad:
-            raise ValueError(f"invalid RobotConfig: violated {', '.join(bad)} (got {self})")
+            raise ValueError("; ".join(bad))
         if self.n_bending_links < 1:
             raise ValueError(
-                f"bending section has no link: n_links={self.n_links} x bending_fraction={self.bending_fraction}"
+                f"RobotConfig.bending_fraction={self.bending_fraction!r} x n_links={self.n_links!r} leaves the"
+                " bending section without a link (needs n_links * bending_fraction >= 1)"
             )
 
     @property
