@@ -95,3 +95,67 @@ def test_evaluating_a_ppo_model_with_a_jedp_env_fails_clearly(trained_ppo, tmp_p
     proc = run("evaluate", str(fake), "--steps", "10", check=False)
     assert proc.returncode == 2
     assert "15-D" in proc.stderr and "90-D" in proc.stderr
+
+
+# ---------------------------------------------------------------- bad input: one line, exit 2, nothing written
+@pytest.fixture(scope="module")
+def workspace(trained_ppo, tmp_path_factory) -> dict[str, Path]:
+    """Files the bad-input cases point at: a plain file, a run with a truncated vecnormalize.pkl, a JEDP-RL
+    (features all) run folder, an existing evaluation JSON."""
+    import shutil
+
+    import yaml
+
+    root = tmp_path_factory.mktemp("bad_input")
+    (root / "a_file").write_text("not a folder\n")
+    corrupt = root / "corrupt_run"
+    shutil.copytree(trained_ppo, corrupt)
+    blob = (corrupt / "vecnormalize.pkl").read_bytes()
+    (corrupt / "vecnormalize.pkl").write_bytes(blob[: len(blob) // 2])
+    jedp_run = root / "jedp_run"
+    shutil.copytree(trained_ppo, jedp_run)
+    cfg = yaml.safe_load((jedp_run / "config.yaml").read_text())
+    cfg["train"]["method"] = "jedp"
+    cfg["train"]["jacobian"]["features"] = "all"
+    (jedp_run / "config.yaml").write_text(yaml.safe_dump(cfg))
+    (root / "eval.json").write_text("{}\n")
+    return {"root": root, "ppo_run": trained_ppo, "corrupt": corrupt, "jedp_run": jedp_run}
+
+
+BAD_INPUT = {
+    "evaluate, unknown env": (["evaluate", "{ppo_run}", "--env", "JEDP/Nope-v0"], "JEDP/Nope-v0"),
+    "rollout, unknown env": (["rollout", "--env", "JEDP/Nope-v0"], "JEDP/Nope-v0"),
+    "train, unknown env": (["train", "--env", "JEDP/Nope-v0", "--steps", "512"], "JEDP/Nope-v0"),
+    "train, --out is a file": (["train", "--out", "{root}/a_file", "--steps", "512"], "a_file"),
+    "reproduce, --out is a file": (["reproduce", "--out", "{root}/a_file"], "a_file"),
+    "evaluate, truncated vecnormalize.pkl": (["evaluate", "{corrupt}", "--steps", "10"], "vecnormalize.pkl"),
+    "evaluate, --out exists": (["evaluate", "{ppo_run}", "--out", "{root}/eval.json"], "--force"),
+    "fine-tune, other method": (["train", "--finetune", "{ppo_run}", "--method", "jedp"], "--method ppo"),
+    "fine-tune, other features": (
+        ["train", "--finetune", "{jedp_run}", "--method", "jedp", "--features", "tip"],
+        "--features all",
+    ),
+    "rollout, negative episodes": (["rollout", "--episodes", "-5"], "-5"),
+    "rollout, negative modulus": (["rollout", "--young-modulus", "-5"], "young_modulus"),
+    "train, resume a non-run": (["train", "--resume", "{root}/nothing"], "not a run folder"),
+    "train, unknown method": (["train", "--method", "magic"], "magic"),
+}
+
+
+def _tree(*roots: Path) -> dict[str, tuple[int, int]]:
+    return {str(p): (p.stat().st_size, p.stat().st_mtime_ns) for root in roots for p in sorted(root.rglob("*"))}
+
+
+@pytest.mark.parametrize("case", list(BAD_INPUT))
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(workspace, case):
+    args, named = BAD_INPUT[case]
+    args = [a.format(**workspace) for a in args]
+    cwd = workspace["root"]  # default output folders (runs/, reports/) would land here
+    before = _tree(cwd, workspace["ppo_run"])
+    proc = subprocess.run([*JEDP, *args], capture_output=True, text=True, timeout=300, cwd=cwd)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"jedp {args[0]}: error: "), last
+    assert named in last, last
+    assert _tree(cwd, workspace["ppo_run"]) == before

@@ -20,6 +20,21 @@ def _env_kwargs(args) -> dict:
     return kw
 
 
+def _check_out_folder(out: str | Path, flag: str = "--out") -> Path:
+    """A folder path that is not an existing file (the folder itself may exist)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{flag} {out} is a file, not a folder")
+    return out
+
+
+def _check_env(env_id: str) -> str:
+    import jedp  # noqa: F401  (registers the ids)
+    from jedp.envs.registration import check_env_id
+
+    return check_env_id(env_id)
+
+
 def _add_env_args(p: argparse.ArgumentParser, target_default: str | None = None) -> None:
     p.add_argument("--env", default="JEDP/Stomach-v0", help="registered env id (JEDP/Stomach-v0, JEDP/Vessel-v0)")
     p.add_argument("--young-modulus", type=float, default=None, help="robot Young's modulus in Pa (default 15000)")
@@ -42,7 +57,10 @@ def cmd_rollout(args) -> int:
     from jedp.evaluate.rollout import jacobian_controller, random_policy, run_episode
     from jedp.report.figures import plot_rollout
 
-    env = gym.make(args.env, **_env_kwargs(args))
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    out = _check_out_folder(args.out)
+    env = gym.make(_check_env(args.env), **_env_kwargs(args))
     policy = random_policy(env, args.seed) if args.policy == "random" else jacobian_controller(env)
     episodes, paths = [], []
     n_targets = len(env.unwrapped.target_positions_mm)
@@ -61,7 +79,6 @@ def cmd_rollout(args) -> int:
         f"\n{args.policy} policy in {args.env}: SR {m['SR']:.0f} %  AE {m['AE']:.2f} mm  NS {m['NS']:.1f}  "
         f"TL {m['TL']:.1f} mm  ({m['episodes']} episodes)"
     )
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     picture = plot_rollout(
         env.unwrapped, paths, episodes, out / "rollout.png", title=f"{args.policy} policy, {args.env}"
@@ -95,11 +112,12 @@ def cmd_train(args) -> int:
         cfg = TrainConfig(
             method=args.method,
             env_id=args.env,
-            steps=args.steps or 100_000,
+            steps=args.steps if args.steps is not None else 100_000,
             seed=args.seed,
             out=args.out,
             hyperparams=args.hyperparams,
             checkpoint_every=args.checkpoint_every,
+            checkpoint_every_s=args.checkpoint_every_s,
             env_kwargs=_env_kwargs(args),
             jacobian={"delta": args.delta, "ridge": args.ridge, "mode": args.jacobian_mode, "features": args.features},
             finetune_from=args.finetune,
@@ -120,6 +138,14 @@ def cmd_train(args) -> int:
 def cmd_evaluate(args) -> int:
     from jedp.evaluate.evaluate import evaluate_run, print_report
 
+    if args.env is not None:
+        _check_env(args.env)
+    if args.out is not None:
+        out = Path(args.out)
+        if out.is_dir():
+            raise ValueError(f"--out {out} is a folder; give a JSON file path")
+        if out.exists() and not args.force:
+            raise ValueError(f"--out {out} exists; pass --force to overwrite it")
     result = evaluate_run(
         args.run_dir,
         env_id=args.env,
@@ -138,15 +164,23 @@ def cmd_evaluate(args) -> int:
 def cmd_reproduce(args) -> int:
     from jedp.report.reproduce import reproduce
 
-    reproduce(budget=args.budget, seeds=args.seeds, out=Path(args.out), argv=["jedp", *sys.argv[1:]])
+    out = _check_out_folder(args.out)
+    reproduce(budget=args.budget, seeds=args.seeds, out=out, argv=["jedp", *sys.argv[1:]])
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="jedp", description="JEDP-RL for deformable endoscopes (MuJoCo + SB3)")
-    sub = p.add_subparsers(dest="command", required=True)
+    from jedp import __version__
 
-    r = sub.add_parser("rollout", help="run episodes with a baseline policy, print metrics, write a picture")
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+    p = argparse.ArgumentParser(
+        prog="jedp", description="JEDP-RL for deformable endoscopes (MuJoCo + SB3)", formatter_class=fmt
+    )
+    p.add_argument("--version", action="version", version=f"jedp {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+    add = lambda name, **kw: sub.add_parser(name, formatter_class=fmt, **kw)
+
+    r = add("rollout", help="run episodes with a baseline policy, print metrics, write a picture")
     _add_env_args(r, target_default="A")
     r.add_argument(
         "--policy",
@@ -154,27 +188,29 @@ def build_parser() -> argparse.ArgumentParser:
         default="jacobian",
         help="jacobian: resolved-rate control from the estimated Jacobian; random: uniform actions",
     )
-    r.add_argument("--episodes", type=int, default=4)
-    r.add_argument("--seed", type=int, default=0)
-    r.add_argument("--out", default="reports/rollout")
+    r.add_argument("--episodes", type=int, default=4, help="episodes to run (targets taken in turn)")
+    r.add_argument("--seed", type=int, default=0, help="seed of the first reset and of the random policy")
+    r.add_argument("--out", default="reports/rollout", help="folder for rollout.png and rollout.json")
     r.set_defaults(fn=cmd_rollout)
 
-    t = sub.add_parser("targets", help="regenerate targetlist_A / targetlist_B by driving the simulator")
-    t.add_argument("--anatomy", choices=["stomach", "vessel", "all"], default="all")
-    t.add_argument("--seed", type=int, default=20250101)
+    t = add("targets", help="regenerate targetlist_A / targetlist_B by driving the simulator")
+    t.add_argument("--anatomy", choices=["stomach", "vessel", "all"], default="all", help="which target lists")
+    t.add_argument("--seed", type=int, default=20250101, help="seed of the scripted actuations")
     t.add_argument("--out", default=None, help="folder (default: the package's data/targets)")
     t.set_defaults(fn=cmd_targets)
 
-    tr = sub.add_parser("train", help="train PPO-RL (--method ppo) or JEDP-RL (--method jedp)")
+    tr = add("train", help="train PPO-RL (--method ppo) or JEDP-RL (--method jedp)")
     _add_env_args(tr)
-    tr.add_argument("--method", choices=["ppo", "jedp"], default="jedp")
+    tr.add_argument(
+        "--method", choices=["ppo", "jedp"], default="jedp", help="ppo: PPO-RL (15-D obs); jedp: JEDP-RL (+ vec(J))"
+    )
     tr.add_argument(
         "--steps",
         type=int,
         default=None,
         help="total env steps (default 100000; with --resume: the run's own total unless given)",
     )
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--seed", type=int, default=0, help="seed of PPO and of the envs (env i gets seed + i)")
     tr.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: CPU count)")
     tr.add_argument(
         "--vec-env",
@@ -183,43 +219,73 @@ def build_parser() -> argparse.ArgumentParser:
         help="how the envs run in parallel: threads of this process (auto when --n-envs > 1; MuJoCo releases "
         "the GIL), SB3's SubprocVecEnv, or sequentially",
     )
-    tr.add_argument("--out", default="runs")
+    tr.add_argument("--out", default="runs", help="parent folder of the run folder")
     tr.add_argument("--hyperparams", default=None, help="rl-zoo3-style YAML (default: jedp/data/ppo.yml)")
-    tr.add_argument("--checkpoint-every", type=int, default=20_000)
+    tr.add_argument(
+        "--checkpoint-every", type=int, default=20_000, help="env steps between checkpoints (taken after an update)"
+    )
+    tr.add_argument(
+        "--checkpoint-every-s",
+        type=float,
+        default=120.0,
+        help="wall-clock seconds between checkpoints, whichever comes first (SIGINT/SIGTERM also checkpoint)",
+    )
     tr.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue an interrupted run")
     tr.add_argument("--finetune", default=None, metavar="RUN_DIR", help="start from a trained run's final model")
     tr.add_argument("--delta", type=float, default=0.05, help="exploratory move size (JEDP)")
     tr.add_argument("--ridge", type=float, default=0.01, help="ridge lambda (JEDP)")
-    tr.add_argument("--jacobian-mode", choices=["physical", "snapshot"], default="physical")
-    tr.add_argument("--features", choices=["all", "tip"], default="all")
+    tr.add_argument(
+        "--jacobian-mode",
+        choices=["physical", "snapshot"],
+        default="physical",
+        help="physical: probes run on the robot (the paper); snapshot: probes rewound (an oracle ablation)",
+    )
+    tr.add_argument("--features", choices=["all", "tip"], default="all", help="J over all 15 obs or the tip only")
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.set_defaults(fn=cmd_train)
 
-    e = sub.add_parser("evaluate", help="evaluate a trained run over a 10,000-step acquisition sequence")
+    e = add("evaluate", help="evaluate a trained run over a 10,000-step acquisition sequence")
     e.add_argument("run_dir")
     _add_env_args(e)
     e.set_defaults(env=None)
-    e.add_argument("--steps", type=int, default=10_000)
-    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--steps", type=int, default=10_000, help="RL steps of the acquisition sequence")
+    e.add_argument("--seed", type=int, default=0, help="seed of the first reset")
     e.add_argument("--out", default=None, help="JSON path (default: RUN_DIR/eval/...)")
+    e.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     e.set_defaults(fn=cmd_evaluate)
 
-    rp = sub.add_parser("reproduce", help="run the whole study and write a report folder")
-    rp.add_argument("--budget", choices=["smoke", "quick", "paper"], default="quick")
-    rp.add_argument("--seeds", type=int, default=1)
-    rp.add_argument("--out", default="reports/study")
+    rp = add("reproduce", help="run the whole study and write a report folder")
+    rp.add_argument(
+        "--budget",
+        choices=["smoke", "quick", "paper"],
+        default="quick",
+        help="step counts: smoke (about 1.5 min, checks the pipeline), quick (about 30 min), paper (the paper's)",
+    )
+    rp.add_argument("--seeds", type=int, default=1, help="trainings per method; >= 2 adds bootstrap CIs")
+    rp.add_argument("--out", default="reports/study", help="report folder; given again, the study resumes")
     rp.set_defaults(fn=cmd_reproduce)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from jedp.train.runner import TrainingInterrupted
+
     try:
         return int(args.fn(args) or 0)
-    except (ValueError, FileNotFoundError, KeyError) as exc:
+    except TrainingInterrupted as exc:
+        hint = "rerun the same command to continue" if args.command == "reproduce" else str(exc)
+        print(f"jedp {args.command}: interrupted: {hint}", file=sys.stderr)
+        return 128 + exc.signum
+    except KeyboardInterrupt:
+        print(f"jedp {args.command}: interrupted (the last checkpoint is kept)", file=sys.stderr)
+        return 130
+    except (ValueError, OSError, KeyError) as exc:
         if os.environ.get("JEDP_DEBUG"):
             raise
-        print(f"jedp {args.command}: error: {exc}", file=sys.stderr)
+        # str(KeyError) is the bare quoted key; say what it is.
+        msg = f"missing key {exc}" if isinstance(exc, KeyError) else str(exc)
+        print(f"jedp {args.command}: error: {msg}", file=sys.stderr)
         return 2
 
 

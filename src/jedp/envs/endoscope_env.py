@@ -320,6 +320,12 @@ class EndoscopeEnv(gym.Env):
             info["unstable_reason"] = p.unstable_reason
         return info
 
+    def __getstate__(self) -> dict:
+        # Renderers and viewers hold GL contexts; a pickled env (exact training resume) makes new ones lazily.
+        state = dict(self.__dict__)
+        state["_renderer"] = state["_viewer"] = None
+        return state
+
     # ------------------------------------------------------------ rendering
     def render(self):
         if self.render_mode == "rgb_array":

@@ -23,3 +23,11 @@ def anatomy_of(env_id: str) -> str:
         if eid == env_id:
             return name
     raise ValueError(f"unknown env id {env_id!r}; expected one of {sorted(ENV_IDS.values())}")
+
+
+def check_env_id(env_id: str) -> str:
+    """``env_id`` if it is registered, else a ``ValueError`` that lists the study's ids."""
+    if env_id not in gym.registry:
+        known = sorted(k for k in gym.registry if k.startswith("JEDP/"))
+        raise ValueError(f"unknown env id {env_id!r}; registered: {', '.join(known)}")
+    return env_id

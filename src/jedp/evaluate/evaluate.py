@@ -21,18 +21,21 @@ class TrainedPolicy:
     def __init__(self, run_dir: str | Path) -> None:
         import pickle
 
-        from stable_baselines3 import PPO
+        from jedp.train.runner import load_ppo
 
         self.run_dir = Path(run_dir)
         if not (self.run_dir / "model.zip").exists():
             raise FileNotFoundError(f"{self.run_dir} has no model.zip (not a finished training run)")
-        self.model = PPO.load(self.run_dir / "model.zip", device="cpu")
+        self.model = load_ppo(self.run_dir / "model.zip")
         self.obs_shape = self.model.observation_space.shape
         self._rms = None
         vn = self.run_dir / "vecnormalize.pkl"
         if vn.exists():
-            with vn.open("rb") as fh:
-                norm = pickle.load(fh)
+            try:
+                with vn.open("rb") as fh:
+                    norm = pickle.load(fh)
+            except (pickle.UnpicklingError, EOFError, AttributeError, ValueError) as exc:
+                raise ValueError(f"{vn} is truncated or corrupt ({type(exc).__name__}: {exc})") from None
             self._rms, self._clip, self._eps = norm.obs_rms, norm.clip_obs, norm.epsilon
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:

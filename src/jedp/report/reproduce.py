@@ -59,9 +59,13 @@ class Study:
     """Book-keeping of one report folder: what is done, where it is."""
 
     def __init__(self, out: Path, budget: str, seeds: int) -> None:
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"--out {out} is a file, not a folder")
         self.out = out
         self.out.mkdir(parents=True, exist_ok=True)
         self.state_path = out / "state.json"
+        self._t0 = time.time()
+        self._session = f"session_{int(self._t0)}_{os.getpid()}"
         self.state: dict[str, Any] = json.loads(self.state_path.read_text()) if self.state_path.exists() else {}
         prev = self.state.get("settings")
         settings = {"budget": budget, "seeds": seeds}
@@ -76,6 +80,8 @@ class Study:
         self.save()
 
     def save(self) -> None:
+        # Every save (one per finished stage) keeps this session's wall time, so a killed session still counts.
+        self.state["timing"][self._session] = round(time.time() - self._t0, 1)
         tmp = self.state_path.with_suffix(".json.tmp")
         tmp.write_text(json.dumps(self.state, indent=1))
         os.replace(tmp, self.state_path)
@@ -126,6 +132,11 @@ def _steps_trained(env_id: str, steps: int, n_envs: int) -> int:
     return math.ceil(steps / rollout) * rollout
 
 
+#: Fault injection for the kill-and-rerun tests: the process SIGKILLs itself once the study's progress
+#: passes this many env steps (counted over all sessions, as the bar counts them).
+KILL_AT_STEP_ENV = "JEDP_TEST_KILL_AT_STEP"
+
+
 class Progress:
     """One bar over all planned environment steps, labelled with the current stage, with ETA."""
 
@@ -134,12 +145,19 @@ class Progress:
 
         self.bar = tqdm(total=total, unit="step", dynamic_ncols=True, smoothing=0.05)
         self.argv = argv
+        kill_at = os.environ.get(KILL_AT_STEP_ENV)
+        self._kill_at = int(kill_at) if kill_at else None
 
     def stage(self, name: str) -> None:
         self.bar.set_description(name[:48])
 
     def advance_steps(self, n: int = 1) -> None:
         self.bar.update(n)
+        if self._kill_at is not None and self.bar.n >= self._kill_at:
+            import signal
+
+            self.bar.refresh()
+            os.kill(os.getpid(), signal.SIGKILL)
 
     def close(self) -> None:
         self.bar.close()
@@ -221,8 +239,6 @@ def reproduce(budget: str = "quick", seeds: int = 1, out: Path = Path("reports/s
                 }
             results["seeds"].append(per)
         progress.stage("figures, videos and report")
-        wall = time.time() - t0
-        study.state["timing"][f"session_{int(t0)}"] = round(wall, 1)
         study.save()
         info = {
             "budget": budget,
@@ -234,6 +250,7 @@ def reproduce(budget: str = "quick", seeds: int = 1, out: Path = Path("reports/s
         }
         write_report(out, results, info, video_steps=b.video_steps, video_size=b.video_size)
     finally:
+        study.save()
         progress.close()
     print(f"report written to {out / 'report.md'} ({time.time() - t0:.0f} s this session)")
     return out

@@ -159,6 +159,19 @@ class EndoscopePhysics:
         s.intprm = [3, 3, 1]  # data = found|force, reduce = netforce, num = 1
         return spec
 
+    # ---------------------------------------------------------------- pickling
+    def __getstate__(self) -> dict:
+        # A pickled physics (exact training resume) needs the compiled model and data only: MjSpec cannot be
+        # pickled and the rollout runner holds threads.
+        state = dict(self.__dict__)
+        state.pop("spec", None)
+        state.pop("_rollout", None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._rollout = mujoco.rollout.Rollout(nthread=0)
+
     # ---------------------------------------------------------------- state
     def reset(self, time_offset_s: float = 0.0) -> None:
         """Straight robot, zero actuation, walls at their prescribed position for ``time_offset_s``."""

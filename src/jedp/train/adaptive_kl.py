@@ -46,6 +46,11 @@ class AdaptiveKL(BaseCallback):
             self.model._jedp_kl_reference = ref
         self.delta0, self.h0 = ref
 
+    @staticmethod
+    def forget_reference(model) -> None:
+        """Make the next training session take a new reference (a fine-tune starts a new schedule)."""
+        model._jedp_kl_reference = None
+
     def ratio(self) -> float:
         d_a = self.model.action_space.shape[0]
         r = math.exp((policy_entropy(self.model) - self.h0) / d_a)
