@@ -18,9 +18,10 @@ from pathlib import Path
 import gymnasium as gym
 
 import jedp  # noqa: F401
+from jedp.controllers import make_controller
 from jedp.evaluate.evaluate import evaluate_run
 from jedp.evaluate.metrics import summarize
-from jedp.evaluate.rollout import random_policy, run_sequence
+from jedp.evaluate.rollout import run_sequence
 from jedp.report.study_report import _plot_curves, plt
 from jedp.train import TrainConfig, train
 
@@ -59,7 +60,7 @@ def main() -> None:
             "run_dir": str(run),
         }
     env = gym.make("JEDP/Stomach-v0", target_list="A")
-    rnd = run_sequence(env, random_policy(env, args.seed), total_steps=args.eval_steps)
+    rnd = run_sequence(env, make_controller("random", env, seed=args.seed), total_steps=args.eval_steps)
     results["random"] = {"eval_targetlist_A": summarize(rnd.episodes)}
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     _plot_curves(axes[0], runs, "reward", "episode reward (smoothed)")

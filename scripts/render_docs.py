@@ -9,7 +9,7 @@ import gymnasium as gym
 import matplotlib
 
 import jedp  # noqa: F401  (registers the envs, selects headless GL)
-from jedp.evaluate.rollout import jacobian_controller
+from jedp.controllers import make_controller
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -23,7 +23,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     for env_id, name, target in (("JEDP/Stomach-v0", "stomach", 2), ("JEDP/Vessel-v0", "vessel", 1)):
         env = gym.make(env_id, render_mode="rgb_array", width=800, height=600)
-        policy = jacobian_controller(env)
+        policy = make_controller("jacobian", env)
         obs, _ = env.reset(seed=0, options={"target_index": target})
         start = {cam: env.unwrapped.render_rgb(cam) for cam in ("side", "top")}
         for _ in range(150):

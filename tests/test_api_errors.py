@@ -13,9 +13,9 @@ from gymnasium.envs.registration import EnvSpec
 from gymnasium.utils.env_checker import check_env
 
 import jedp  # noqa: F401
+from jedp.anatomies import StomachConfig, VesselConfig
 from jedp.envs.targets import resolve_target_list
 from jedp.jacobian import JacobianExploration
-from jedp.sim.anatomy import StomachConfig, VesselConfig
 from jedp.sim.physics import SimConfig
 from jedp.sim.robot import RobotConfig
 from jedp.sim.walls import TissueConfig
@@ -127,7 +127,7 @@ def test_sim_config_errors_name_field_and_value(factory, field, value):
 # ---------------------------------------------------------------- target lists
 def test_non_finite_target_list_is_named_not_a_shape_error():
     with pytest.raises(ValueError) as exc:
-        resolve_target_list("stomach", [[0.0, 0.0, 0.0], [np.nan, 0.0, 0.0]])
+        resolve_target_list([[0.0, 0.0, 0.0], [np.nan, 0.0, 0.0]])
     msg = str(exc.value)
     assert "target_list" in msg and "finite" in msg and "row 1" in msg and "nan" in msg
     assert "shape" not in msg
@@ -141,7 +141,7 @@ def test_non_finite_target_list_via_gym_make():
 @pytest.mark.parametrize("bad", [np.zeros((2, 2)), np.zeros(3), np.zeros((0, 3))])
 def test_wrong_target_list_shape_still_names_the_shape(bad):
     with pytest.raises(ValueError, match=re.escape(f"got shape {bad.shape}")):
-        resolve_target_list("stomach", bad)
+        resolve_target_list(bad)
 
 
 # ---------------------------------------------------------------- Jacobian wrapper

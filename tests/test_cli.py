@@ -35,10 +35,10 @@ def test_rollout_prints_metrics_and_writes_a_picture(tmp_path):
 
 def test_targets_regenerates_the_shipped_lists(tmp_path):
     run("targets", "--anatomy", "stomach", "--out", str(tmp_path))
-    from jedp.envs.targets import data_path
+    from jedp.anatomies import get_anatomy
 
     new = json.loads((tmp_path / "stomach.json").read_text())
-    shipped = json.loads(data_path("stomach").read_text())
+    shipped = json.loads(get_anatomy("stomach").targets_path().read_text())
     assert new["A"] == shipped["A"] and new["B"] == shipped["B"]
 
 

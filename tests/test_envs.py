@@ -13,8 +13,8 @@ import pytest
 
 import jedp
 from conftest import STOMACH, VESSEL, action, full_action, make, run
-from jedp.envs.targets import MIN_SEPARATION_MM, load_target_lists, resolve_target_list
-from jedp.sim import Stomach, Vessel
+from jedp.anatomies import Stomach, Vessel, get_anatomy
+from jedp.envs.targets import load_target_lists, resolve_target_list
 
 
 # ---------------------------------------------------------------- API checkers
@@ -311,10 +311,10 @@ def test_save_restore_continuation_is_bitwise_identical(stomach):
 # ---------------------------------------------------------------- target lists
 @pytest.mark.parametrize(("anatomy", "min_sep"), [("stomach", 7.0), ("vessel", 3.0)])
 def test_target_lists(anatomy, min_sep):
-    lists = load_target_lists(anatomy)
+    lists = load_target_lists(get_anatomy(anatomy).targets_path())
     assert set(lists) == {"A", "B"}
     assert len(lists["A"]) == 10 and len(lists["B"]) == 10
-    assert MIN_SEPARATION_MM[anatomy] == min_sep
+    assert get_anatomy(anatomy).min_target_separation_mm == min_sep
     a = np.array([t.position_mm for t in lists["A"]])
     b = np.array([t.position_mm for t in lists["B"]])
     cross = np.linalg.norm(b[:, None, :] - a[None, :, :], axis=-1)
@@ -339,20 +339,20 @@ def test_target_lists(anatomy, min_sep):
 
 
 def test_target_list_selection():
-    pos_a, branches = resolve_target_list("vessel", "A")
+    pos_a, branches = resolve_target_list("A", get_anatomy("vessel").targets_path())
     assert pos_a.shape == (10, 3) and len(branches) == 10
-    pos_b, _ = resolve_target_list("vessel", "targetlist_b")
+    pos_b, _ = resolve_target_list("targetlist_b", get_anatomy("vessel").targets_path())
     assert not np.array_equal(pos_a, pos_b)
-    explicit, labels = resolve_target_list("stomach", [[50.0, 0.0, -5.0]])
+    explicit, labels = resolve_target_list([[50.0, 0.0, -5.0]], get_anatomy("stomach").targets_path())
     assert explicit.shape == (1, 3) and labels == [None]
     for bad in ("C", [[1.0, 2.0]], [[np.nan, 0.0, 0.0]]):
         with pytest.raises(ValueError):
-            resolve_target_list("stomach", bad)
+            resolve_target_list(bad, get_anatomy("stomach").targets_path())
 
 
 def test_env_uses_the_selected_target_list():
     env_b = make(STOMACH, target_list="B")
-    expected = [t.position_mm for t in load_target_lists("stomach")["B"]]
+    expected = [t.position_mm for t in load_target_lists(get_anatomy("stomach").targets_path())["B"]]
     np.testing.assert_array_equal(env_b.target_positions_mm, np.array(expected))
     env_b.close()
 

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 import jedp  # noqa: F401
+from jedp.controllers import make_controller
 from jedp.evaluate.metrics import Episode, path_length, per_branch, per_target, summarize
-from jedp.evaluate.rollout import jacobian_controller, run_sequence
+from jedp.evaluate.rollout import run_sequence
 
 
 def test_straight_path_has_its_length():
@@ -40,7 +41,7 @@ def test_summary_metrics_exact():
 def test_per_branch_success():
     eps = [Episode(0, True, 1, 10, 1, branch="upper")] * 9 + [Episode(0, False, 5, 10, 1, branch="upper")]
     eps += [Episode(1, True, 1, 10, 1, branch="lower")] + [Episode(1, False, 5, 10, 1, branch="lower")] * 9
-    pb = per_branch(eps)
+    pb = per_branch(eps, ("upper", "lower"))
     assert pb["upper"]["SR"] == pytest.approx(90.0)
     assert pb["lower"]["SR"] == pytest.approx(10.0)
     assert pb["ratio"]["upper_to_lower_SR"] == pytest.approx(9.0)
@@ -92,7 +93,7 @@ def test_sequence_runs_exactly_the_step_budget_and_cycles_targets():
 def test_deterministic_evaluation_repeats():
     def run():
         env = gym.make("JEDP/Stomach-v0", target_list="B")
-        res = run_sequence(env, jacobian_controller(env), total_steps=150, seed=4)
+        res = run_sequence(env, make_controller("jacobian", env), total_steps=150, seed=4)
         return [(e.target_index, e.steps, e.final_error_mm, e.path_mm) for e in res.episodes], res.steps_run
 
     a, b = run(), run()

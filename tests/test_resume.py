@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from jedp.runs import EPISODE_FIELDS, read_episodes
 from jedp.train import TrainConfig, train
-from jedp.train.callbacks import EPISODE_FIELDS, EpisodeLog, read_episodes
+from jedp.train.callbacks import EpisodeLog
 
 JEDP = [sys.executable, "-m", "jedp.cli.main"]
 

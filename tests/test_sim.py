@@ -9,16 +9,8 @@ import numpy as np
 import pytest
 
 from conftest import STOMACH, action, make, run, settle
-from jedp.sim import (
-    EndoscopePhysics,
-    RobotConfig,
-    SimConfig,
-    Stomach,
-    StomachConfig,
-    TissueConfig,
-    VesselConfig,
-    materials,
-)
+from jedp.anatomies import Stomach, StomachConfig, VesselConfig, get_anatomy
+from jedp.sim import EndoscopePhysics, RobotConfig, SimConfig, TissueConfig, materials
 from jedp.sim.physics import bend_angle_deg
 from jedp.sim.robot import cable_targets
 
@@ -312,23 +304,19 @@ def test_vessel_pulsates_outward_at_heart_rate(vessel):
 
 def test_vessel_flow_drags_the_robot():
     """Pulsatile flow pushes links downstream (+x); with the flow off there is no load."""
-    from jedp.envs.endoscope_env import make_anatomy
-
-    vessel = make_anatomy("vessel")
+    vessel = get_anatomy("vessel").make()
     pos = np.array([[-0.01, 0.0, 0.0], [0.02, 0.0, 0.0], [0.08, 0.0, 0.01], [0.08, 0.0, -0.01]])
     vessel.link_area_m2 = 1e-4
     f = vessel.link_forces_n(0.0, pos)
     assert not f[0].any(), "inside the sheath there is no flow"
     assert f[1, 0] > 0 and f[1, 1:].tolist() == [0.0, 0.0]
     assert f[2, 2] > 0 > f[3, 2], "past the bifurcation the flow follows the nearer branch"
-    assert make_anatomy("vessel", peristalsis_scale=0.0).link_forces_n(0.0, pos) is None
+    assert get_anatomy("vessel").make(peristalsis_scale=0.0).link_forces_n(0.0, pos) is None
 
 
 def test_stomach_wave_basis_is_the_travelling_wave():
     """``s(t) @ B`` is exactly ``A |cos(angle)| sin(2 pi t / T - 2 pi arc / lambda)``, for one and many times."""
-    from jedp.envs.endoscope_env import make_anatomy
-
-    stomach = make_anatomy("stomach", peristalsis_scale=2.0)
+    stomach = get_anatomy("stomach").make(peristalsis_scale=2.0)
     stomach.build(mujoco.MjSpec())
     c, a = stomach.cfg, stomach.arrays
     times = np.array([0.0, 0.3, 1.7])

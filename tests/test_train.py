@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 import yaml
 
+from jedp.runs import read_episodes
+from jedp.runs.convergence import detect_convergence, smooth
 from jedp.train import TrainConfig, train
 from jedp.train.adaptive_kl import AdaptiveKL, policy_entropy
-from jedp.train.callbacks import read_episodes
-from jedp.train.convergence import detect_convergence, smooth
 from jedp.train.hyperparams import load_hyperparams
 
 SHORT = 2048
@@ -150,7 +150,7 @@ def test_finetune_loads_and_rejects_mismatched_observations(runs, tmp_path):
     assert json.loads((run / "summary.json").read_text())["num_timesteps"] >= 512
     with pytest.raises(ValueError, match="trained with --method ppo"):
         finetune("jedp")
-    from jedp.train.runner import check_observation_compatible
+    from jedp.runs import check_observation_compatible
 
     with pytest.raises(ValueError, match=r"expects 15-D observations .* gives 90-D"):
         check_observation_compatible((15,), (90,), "somewhere")

@@ -8,10 +8,10 @@ import os
 if not os.environ.get("DISPLAY"):
     os.environ.setdefault("MUJOCO_GL", "egl")
 
-from jedp.envs.registration import ENV_IDS, register_envs
-
 __version__ = "0.1.0"
+
+from jedp.envs.registration import env_ids, register_envs
 
 register_envs()
 
-__all__ = ["ENV_IDS", "__version__", "register_envs"]
+__all__ = ["__version__", "env_ids", "register_envs"]

@@ -20,6 +20,10 @@ def _env_kwargs(args) -> dict:
     return kw
 
 
+#: The env that ``rollout`` and ``train`` use unless ``--env`` is given.
+DEFAULT_ENV = "JEDP/Stomach-v0"
+
+
 def _check_out_folder(out: str | Path, flag: str = "--out") -> Path:
     """A folder path that is not an existing file (the folder itself may exist)."""
     out = Path(out)
@@ -36,7 +40,10 @@ def _check_env(env_id: str) -> str:
 
 
 def _add_env_args(p: argparse.ArgumentParser, target_default: str | None = None) -> None:
-    p.add_argument("--env", default="JEDP/Stomach-v0", help="registered env id (JEDP/Stomach-v0, JEDP/Vessel-v0)")
+    from jedp.anatomies import ANATOMIES
+
+    ids = ", ".join(e.env_id for e in ANATOMIES.values())
+    p.add_argument("--env", default=DEFAULT_ENV, help=f"registered env id ({ids})")
     p.add_argument("--young-modulus", type=float, default=None, help="robot Young's modulus in Pa (default 15000)")
     p.add_argument("--poisson-ratio", type=float, default=None, help="robot Poisson ratio (default 0.3)")
     p.add_argument("--peristalsis-scale", type=float, default=None, help="anatomy motion scale (2 = doubled)")
@@ -44,7 +51,9 @@ def _add_env_args(p: argparse.ArgumentParser, target_default: str | None = None)
         "--tissue-young-modulus",
         type=float,
         default=None,
-        help="anatomy wall Young's modulus in Pa (stomach default 3000, vessel 6000)",
+        help="anatomy wall Young's modulus in Pa (defaults: "
+        + ", ".join(f"{n} {e.tissue_young_modulus:g}" for n, e in ANATOMIES.items() if e.tissue_young_modulus)
+        + ")",
     )
     p.add_argument("--target-list", default=target_default, choices=["A", "B"], help="target list")
 
@@ -53,15 +62,16 @@ def cmd_rollout(args) -> int:
     import gymnasium as gym
 
     import jedp  # noqa: F401
+    from jedp.controllers import make_controller
     from jedp.evaluate.metrics import summarize
-    from jedp.evaluate.rollout import jacobian_controller, random_policy, run_episode
+    from jedp.evaluate.rollout import run_episode
     from jedp.report.figures import plot_rollout
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
     out = _check_out_folder(args.out)
     env = gym.make(_check_env(args.env), **_env_kwargs(args))
-    policy = random_policy(env, args.seed) if args.policy == "random" else jacobian_controller(env)
+    policy = make_controller(args.policy, env, **({"seed": args.seed} if args.policy == "random" else {}))
     episodes, paths = [], []
     n_targets = len(env.unwrapped.target_positions_mm)
     for k in range(args.episodes):
@@ -91,9 +101,10 @@ def cmd_rollout(args) -> int:
 
 def cmd_targets(args) -> int:
     import jedp  # noqa: F401
-    from jedp.envs.targets import generate_target_lists, write_target_lists
+    from jedp.anatomies import ANATOMIES
+    from jedp.envs.target_generation import generate_target_lists, write_target_lists
 
-    anatomies = ["stomach", "vessel"] if args.anatomy == "all" else [args.anatomy]
+    anatomies = [n for n, e in ANATOMIES.items() if e.scripted_actuation] if args.anatomy == "all" else [args.anatomy]
     for anatomy in anatomies:
         print(f"generating targets for {anatomy} (seed {args.seed})")
         lists = generate_target_lists(anatomy, seed=args.seed, progress=True)
@@ -136,8 +147,10 @@ def cmd_train(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
-    from jedp.evaluate.evaluate import evaluate_run, print_report
+    from jedp.evaluate.evaluate import evaluate_controller, evaluate_run, print_report
 
+    if (args.run_dir is None) == (args.controller is None):
+        raise ValueError("give either RUN_DIR (a trained run) or --controller NAME, not both or neither")
     if args.env is not None:
         _check_env(args.env)
     if args.out is not None:
@@ -146,9 +159,7 @@ def cmd_evaluate(args) -> int:
             raise ValueError(f"--out {out} is a folder; give a JSON file path")
         if out.exists() and not args.force:
             raise ValueError(f"--out {out} exists; pass --force to overwrite it")
-    result = evaluate_run(
-        args.run_dir,
-        env_id=args.env,
+    common = dict(
         target_list=args.target_list or "B",
         total_steps=args.steps,
         young_modulus=args.young_modulus,
@@ -157,6 +168,10 @@ def cmd_evaluate(args) -> int:
         seed=args.seed,
         out=args.out,
     )
+    if args.controller is not None:
+        result = evaluate_controller(args.controller, env_id=args.env or DEFAULT_ENV, **common)
+    else:
+        result = evaluate_run(args.run_dir, env_id=args.env, **common)
     print_report(result)
     return 0
 
@@ -171,6 +186,10 @@ def cmd_reproduce(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from jedp import __version__
+    from jedp.anatomies import ANATOMIES
+    from jedp.controllers import CONTROLLERS
+    from jedp.jacobian.estimator import DEFAULT_DELTA, DEFAULT_RIDGE
+    from jedp.methods import METHODS
 
     fmt = argparse.ArgumentDefaultsHelpFormatter
     p = argparse.ArgumentParser(
@@ -184,9 +203,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_env_args(r, target_default="A")
     r.add_argument(
         "--policy",
-        choices=["jacobian", "random"],
+        choices=list(CONTROLLERS),
         default="jacobian",
-        help="jacobian: resolved-rate control from the estimated Jacobian; random: uniform actions",
+        help="a registered controller (jedp.controllers): jacobian = resolved-rate control on a Jacobian "
+        "re-estimated every step, fixed-jacobian = one Jacobian per episode, random = uniform actions",
     )
     r.add_argument("--episodes", type=int, default=4, help="episodes to run (targets taken in turn)")
     r.add_argument("--seed", type=int, default=0, help="seed of the first reset and of the random policy")
@@ -194,7 +214,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(fn=cmd_rollout)
 
     t = add("targets", help="regenerate targetlist_A / targetlist_B by driving the simulator")
-    t.add_argument("--anatomy", choices=["stomach", "vessel", "all"], default="all", help="which target lists")
+    t.add_argument("--anatomy", choices=[*ANATOMIES, "all"], default="all", help="which target lists")
     t.add_argument("--seed", type=int, default=20250101, help="seed of the scripted actuations")
     t.add_argument("--out", default=None, help="folder (default: the package's data/targets)")
     t.set_defaults(fn=cmd_targets)
@@ -202,7 +222,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr = add("train", help="train PPO-RL (--method ppo) or JEDP-RL (--method jedp)")
     _add_env_args(tr)
     tr.add_argument(
-        "--method", choices=["ppo", "jedp"], default="jedp", help="ppo: PPO-RL (15-D obs); jedp: JEDP-RL (+ vec(J))"
+        "--method",
+        choices=list(METHODS),
+        default="jedp",
+        help="a registered method (jedp.methods): " + ", ".join(f"{m.name} = {m.label}" for m in METHODS.values()),
     )
     tr.add_argument(
         "--steps",
@@ -232,8 +255,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue an interrupted run")
     tr.add_argument("--finetune", default=None, metavar="RUN_DIR", help="start from a trained run's final model")
-    tr.add_argument("--delta", type=float, default=0.05, help="exploratory move size (JEDP)")
-    tr.add_argument("--ridge", type=float, default=0.01, help="ridge lambda (JEDP)")
+    tr.add_argument("--delta", type=float, default=DEFAULT_DELTA, help="exploratory move size (JEDP)")
+    tr.add_argument("--ridge", type=float, default=DEFAULT_RIDGE, help="ridge lambda (JEDP)")
     tr.add_argument(
         "--jacobian-mode",
         choices=["physical", "snapshot"],
@@ -244,8 +267,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.set_defaults(fn=cmd_train)
 
-    e = add("evaluate", help="evaluate a trained run over a 10,000-step acquisition sequence")
-    e.add_argument("run_dir")
+    e = add("evaluate", help="evaluate a trained run, or a controller, over a 10,000-step acquisition sequence")
+    e.add_argument("run_dir", nargs="?", default=None, help="a finished training run folder")
+    e.add_argument(
+        "--controller", choices=list(CONTROLLERS), default=None, help="evaluate this controller instead of a run"
+    )
     _add_env_args(e)
     e.set_defaults(env=None)
     e.add_argument("--steps", type=int, default=10_000, help="RL steps of the acquisition sequence")

@@ -12,31 +12,14 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from jedp.anatomies import get_anatomy
+from jedp.envs.layout import ACT_DIM, ACTION_LIMIT, OBS_LAYOUT
 from jedp.envs.targets import resolve_target_list
-from jedp.sim import EndoscopePhysics, RobotConfig, SimConfig, Stomach, StomachConfig, Vessel, VesselConfig
+from jedp.sim import EndoscopePhysics, RobotConfig, SimConfig
 from jedp.sim.anatomy import Anatomy
 
-OBS_DIM = 15
-ACT_DIM = 5
-ACTION_LIMIT = 0.4
-OBS_NAMES = (
-    "tip_minus_target_x_mm",
-    "tip_minus_target_y_mm",
-    "tip_minus_target_z_mm",
-    "tip_vx_mm_s",
-    "tip_vy_mm_s",
-    "tip_vz_mm_s",
-    "C1_mm",
-    "C2_mm",
-    "C3_mm",
-    "C4_mm",
-    "M_mm",
-    "contact_fx_n",
-    "contact_fy_n",
-    "contact_fz_n",
-    "contact_flag",
-)
-ACTION_NAMES = ("C1", "C2", "C3", "C4", "M")
+OBS_DIM = OBS_LAYOUT.dim
+OBS_NAMES = OBS_LAYOUT.names
 
 _OBS_HIGH = np.array([500.0] * 3 + [1e4] * 3 + [500.0] * 5 + [100.0] * 3 + [1.0], np.float32)
 _OBS_LOW = np.concatenate([-_OBS_HIGH[:6], np.zeros(5, np.float32), -_OBS_HIGH[11:14], [0.0]]).astype(np.float32)
@@ -45,7 +28,7 @@ _OBS_LOW = np.concatenate([-_OBS_HIGH[:6], np.zeros(5, np.float32), -_OBS_HIGH[1
 class EndoscopeEnv(gym.Env):
     """Navigate a tendon-driven deformable endoscope's tip to a target inside moving anatomy.
 
-    One implementation serves every anatomy (``Stomach``, ``Vessel``): the anatomy is passed in.
+    One implementation serves every anatomy (``jedp.anatomies``): the anatomy is passed in.
 
     ## Action space
     ``Box(-0.4, 0.4, (5,), float32)``; out-of-box actions are clipped, non-finite ones raise ``ValueError``.
@@ -92,6 +75,7 @@ class EndoscopeEnv(gym.Env):
     | ``young_modulus``   | 15000     | robot Young's modulus (Pa = SOFA mm·g·s units); None keeps ``robot``'s |
     | ``poisson_ratio``   | 0.3       | robot Poisson ratio; None keeps ``robot``'s               |
     | ``target_list``     | ``"A"``   | ``"A"`` (training), ``"B"`` (evaluation) or an (n, 3) array |
+    | ``targets_file``    | None      | the file holding lists A and B (registered ids pass theirs) |
     | ``robot``           | default   | a ``RobotConfig`` (E and nu above override its fields)    |
     | ``sim``             | default   | a ``SimConfig`` (time step, control period)               |
     | ``tendon_gain_mm``  | 1.0       | cable pull per unit action                                |
@@ -109,6 +93,7 @@ class EndoscopeEnv(gym.Env):
         young_modulus: float | None = None,
         poisson_ratio: float | None = None,
         target_list: str | np.ndarray = "A",
+        targets_file: str | os.PathLike | None = None,
         robot: RobotConfig | None = None,
         sim: SimConfig | None = None,
         tendon_gain_mm: float = 1.0,
@@ -143,7 +128,8 @@ class EndoscopeEnv(gym.Env):
         }
         self.robot_cfg = replace(robot, **overrides)
         self.physics = EndoscopePhysics(self.robot_cfg, anatomy, sim)
-        self.target_positions_mm, self.target_branches = resolve_target_list(anatomy.name, target_list)
+        self.layout = OBS_LAYOUT
+        self.target_positions_mm, self.target_branches = resolve_target_list(target_list, targets_file)
         self.action_gains_mm = np.array([tendon_gain_mm] * 4 + [insertion_gain_mm])
         self.probe_substeps = max(1, int(round(probe_period_s / self.physics.sim_cfg.timestep_s)))
         self.success_radius_mm = success_radius_mm
@@ -391,59 +377,22 @@ def _ensure_headless_gl() -> None:
     gl_context.GLContext = egl.GLContext
 
 
-def make_anatomy(anatomy: str, *, peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None) -> Anatomy:
-    """An anatomy by name with the two knobs the study varies."""
-    kinds = {"stomach": (Stomach, StomachConfig), "vessel": (Vessel, VesselConfig)}
-    if anatomy not in kinds:
-        raise ValueError(f"unknown anatomy {anatomy!r}; expected 'stomach' or 'vessel'")
-    cls, cfg_cls = kinds[anatomy]
-    cfg = cfg_cls(peristalsis_scale=peristalsis_scale)
-    if tissue_young_modulus is not None:
-        cfg = replace(cfg, tissue=replace(cfg.tissue, young_modulus=tissue_young_modulus))
-    return cls(cfg)
+class AnatomyEnv(EndoscopeEnv):
+    """A registered env: ``EndoscopeEnv`` in a registered anatomy (``jedp.anatomies``), by name.
 
+    The anatomy's entry gives the robot's insertion range and the target-list file; ``peristalsis_scale``
+    and ``tissue_young_modulus`` are the two anatomy knobs the study varies.
+    """
 
-#: Insertion range laid out for each anatomy (the vessel's targets lie deeper).
-INSERTION_MAX_MM = {"stomach": 50.0, "vessel": 90.0}
-
-
-def make_anatomy_env(
-    anatomy: str,
-    *,
-    peristalsis_scale: float = 1.0,
-    tissue_young_modulus: float | None = None,
-    robot: RobotConfig | None = None,
-    **kwargs: Any,
-) -> EndoscopeEnv:
-    """An env for a named anatomy, with the robot's insertion range laid out for it."""
-    robot = robot or RobotConfig(insertion_max_mm=INSERTION_MAX_MM[anatomy])
-    return EndoscopeEnv(
-        make_anatomy(anatomy, peristalsis_scale=peristalsis_scale, tissue_young_modulus=tissue_young_modulus),
-        robot=robot,
-        **kwargs,
-    )
-
-
-class _NamedAnatomyEnv(EndoscopeEnv):
-    """A registered env: ``EndoscopeEnv`` with the anatomy given by name (``anatomy_name``)."""
-
-    anatomy_name: str = ""
-
-    def __init__(self, peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None, **kwargs: Any):
-        kwargs.setdefault("robot", RobotConfig(insertion_max_mm=INSERTION_MAX_MM[self.anatomy_name]))
-        anatomy = make_anatomy(
-            self.anatomy_name, peristalsis_scale=peristalsis_scale, tissue_young_modulus=tissue_young_modulus
-        )
+    def __init__(
+        self,
+        anatomy_name: str,
+        peristalsis_scale: float = 1.0,
+        tissue_young_modulus: float | None = None,
+        **kwargs: Any,
+    ) -> None:
+        entry = get_anatomy(anatomy_name)
+        kwargs.setdefault("robot", RobotConfig(insertion_max_mm=entry.insertion_max_mm))
+        kwargs.setdefault("targets_file", entry.targets_path())
+        anatomy = entry.make(peristalsis_scale=peristalsis_scale, tissue_young_modulus=tissue_young_modulus)
         super().__init__(anatomy, **kwargs)
-
-
-class StomachEnv(_NamedAnatomyEnv):
-    """``JEDP/Stomach-v0``: a peristaltic stomach (see ``EndoscopeEnv`` and ``jedp.sim.anatomy.Stomach``)."""
-
-    anatomy_name = "stomach"
-
-
-class VesselEnv(_NamedAnatomyEnv):
-    """``JEDP/Vessel-v0``: a bifurcated vessel with pulsatile flow (see ``jedp.sim.anatomy.Vessel``)."""
-
-    anatomy_name = "vessel"

@@ -1,4 +1,4 @@
-"""``jedp evaluate``: a trained policy over the paper's 10,000-step data-acquisition sequence."""
+"""``jedp evaluate``: a trained policy, or a registered controller, over the paper's 10,000-step sequence."""
 
 from __future__ import annotations
 
@@ -11,31 +11,25 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from jedp.anatomies import anatomy_of_env
 from jedp.evaluate.metrics import per_branch, per_target, summarize
-from jedp.evaluate.rollout import run_sequence
+from jedp.evaluate.rollout import Policy, run_sequence
+from jedp.methods import get_method
+from jedp.runs import folder
 
 
 class TrainedPolicy:
-    """A saved SB3 policy with its frozen observation normalization, acting deterministically."""
+    """A saved policy (loaded through its method) with its frozen observation normalization, deterministic."""
 
     def __init__(self, run_dir: str | Path) -> None:
-        import pickle
-
-        from jedp.train.runner import load_ppo
-
         self.run_dir = Path(run_dir)
         if not (self.run_dir / "model.zip").exists():
             raise FileNotFoundError(f"{self.run_dir} has no model.zip (not a finished training run)")
-        self.model = load_ppo(self.run_dir / "model.zip")
+        self.model = folder.load_model(self.run_dir)
         self.obs_shape = self.model.observation_space.shape
         self._rms = None
-        vn = self.run_dir / "vecnormalize.pkl"
-        if vn.exists():
-            try:
-                with vn.open("rb") as fh:
-                    norm = pickle.load(fh)
-            except (pickle.UnpicklingError, EOFError, AttributeError, ValueError) as exc:
-                raise ValueError(f"{vn} is truncated or corrupt ({type(exc).__name__}: {exc})") from None
+        norm = folder.load_normalization(self.run_dir / "vecnormalize.pkl")
+        if norm is not None:
             self._rms, self._clip, self._eps = norm.obs_rms, norm.clip_obs, norm.epsilon
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
@@ -50,18 +44,14 @@ class TrainedPolicy:
 
 
 def make_eval_env(run_dir: str | Path, env_id: str | None = None, **env_kwargs: Any) -> tuple[gym.Env, dict]:
-    """The env a run's policy expects (with the Jacobian wrapper for JEDP-RL runs), under new conditions."""
+    """The env a run's policy expects (wrapped as its method wraps it), under new conditions."""
     import jedp  # noqa: F401
-    from jedp.jacobian import JacobianExploration
-    from jedp.train.runner import load_run_config
 
-    cfg = load_run_config(run_dir)
+    cfg = folder.load_run_config(run_dir)
     env_id = env_id or cfg.env_id
     kwargs = {k: v for k, v in cfg.env_kwargs.items() if k != "target_list"}
     kwargs.update({k: v for k, v in env_kwargs.items() if v is not None})
-    env = gym.make(env_id, **kwargs)
-    if cfg.method == "jedp":
-        env = JacobianExploration(env, **cfg.jacobian)
+    env = get_method(cfg.method).wrap(gym.make(env_id, **kwargs), cfg.jacobian)
     return env, {"method": cfg.method, "env_id": env_id, "env_kwargs": kwargs, "train_env_id": cfg.env_id}
 
 
@@ -81,6 +71,68 @@ def code_version() -> str:
     return f"jedp {jedp.__version__}" + (f" ({rev})" if rev else "")
 
 
+def _conditions(young_modulus, peristalsis_scale, tissue_young_modulus) -> dict[str, float | None]:
+    return {
+        "young_modulus": young_modulus,
+        "peristalsis_scale": peristalsis_scale,
+        "tissue_young_modulus": tissue_young_modulus,
+    }
+
+
+def _default_out(folder_: Path, env_id: str, target_list: str, conditions: dict, seed: int) -> Path:
+    c = conditions
+    tag = (
+        f"{env_id.replace('/', '-')}__{target_list}__E{c['young_modulus'] or 'def'}"
+        f"__P{c['peristalsis_scale'] or 'def'}__T{c['tissue_young_modulus'] or 'def'}"
+    )
+    return folder_ / f"{tag}__s{seed}.json"
+
+
+def _run_and_write(
+    env: gym.Env,
+    policy: Policy,
+    record: dict[str, Any],
+    *,
+    total_steps: int,
+    seed: int,
+    out: Path,
+    progress: bool,
+    on_step,
+    label: str,
+) -> dict[str, Any]:
+    """The shared back half of an evaluation: the sequence, its metrics, the JSON (written atomically)."""
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total_steps, desc=f"evaluate {label[:40]}", unit="step", leave=False)
+    hook = bar.update if bar else on_step
+    result = run_sequence(env, policy, total_steps=total_steps, seed=seed, progress=hook)
+    if bar:
+        bar.close()
+    env.close()
+    episodes = result.episodes
+    out_dict: dict[str, Any] = {
+        **record,
+        "total_steps": total_steps,
+        "steps_run": result.steps_run,
+        "incomplete_steps": result.incomplete_steps,
+        "seed": seed,
+        "code_version": code_version(),
+        "overall": summarize(episodes),
+        "per_target": {str(k): v for k, v in per_target(episodes).items()},
+        "episodes": [e.to_dict() for e in episodes],
+    }
+    if any(e.branch for e in episodes):
+        out_dict["per_branch"] = per_branch(episodes, anatomy_of_env(record["env_id"]).branches)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(out_dict, indent=1, default=float))
+    os.replace(tmp, out)
+    out_dict["json_path"] = str(out)
+    return out_dict
+
+
 def evaluate_run(
     run_dir: str | Path,
     *,
@@ -96,71 +148,96 @@ def evaluate_run(
     on_step=None,
 ) -> dict[str, Any]:
     """Evaluate ``run_dir``'s final policy; write and return the JSON result."""
-    from jedp.train.runner import check_observation_compatible
-
     if total_steps <= 0:
         raise ValueError(f"--steps must be > 0, got {total_steps}")
     policy = TrainedPolicy(run_dir)
-    env, meta = make_eval_env(
-        run_dir,
-        env_id,
-        target_list=target_list,
-        young_modulus=young_modulus,
-        peristalsis_scale=peristalsis_scale,
-        tissue_young_modulus=tissue_young_modulus,
-    )
-    check_observation_compatible(policy.obs_shape, env.observation_space.shape, str(run_dir))
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total_steps, desc=f"evaluate {Path(run_dir).name[:40]}", unit="step", leave=False)
-    hook = bar.update if bar else on_step
-    result = run_sequence(env, policy, total_steps=total_steps, seed=seed, progress=hook)
-    if bar:
-        bar.close()
-    env.close()
-    episodes = result.episodes
-    out_dict: dict[str, Any] = {
+    conditions = _conditions(young_modulus, peristalsis_scale, tissue_young_modulus)
+    env, meta = make_eval_env(run_dir, env_id, target_list=target_list, **conditions)
+    folder.check_observation_compatible(policy.obs_shape, env.observation_space.shape, str(run_dir))
+    record = {
         "run_dir": str(run_dir),
         "method": meta["method"],
         "env_id": meta["env_id"],
         "train_env_id": meta["train_env_id"],
         "target_list": target_list,
-        "env_kwargs": {k: v for k, v in meta["env_kwargs"].items()},
-        "total_steps": total_steps,
-        "steps_run": result.steps_run,
-        "incomplete_steps": result.incomplete_steps,
-        "seed": seed,
-        "code_version": code_version(),
-        "overall": summarize(episodes),
-        "per_target": {str(k): v for k, v in per_target(episodes).items()},
-        "episodes": [e.to_dict() for e in episodes],
+        "env_kwargs": dict(meta["env_kwargs"]),
     }
-    if any(e.branch for e in episodes):
-        out_dict["per_branch"] = per_branch(episodes)
-    if out is None:
-        tag = (
-            f"{meta['env_id'].replace('/', '-')}__{target_list}__E{young_modulus or 'def'}"
-            f"__P{peristalsis_scale or 'def'}__T{tissue_young_modulus or 'def'}"
-        )
-        out = Path(run_dir) / "eval" / f"{tag}__s{seed}.json"
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(out_dict, indent=1, default=float))
-    os.replace(tmp, out)
-    out_dict["json_path"] = str(out)
-    return out_dict
+    out = (
+        Path(out)
+        if out is not None
+        else _default_out(Path(run_dir) / "eval", meta["env_id"], target_list, conditions, seed)
+    )
+    return _run_and_write(
+        env,
+        policy,
+        record,
+        total_steps=total_steps,
+        seed=seed,
+        out=out,
+        progress=progress,
+        on_step=on_step,
+        label=Path(run_dir).name,
+    )
+
+
+def evaluate_controller(
+    controller: str,
+    *,
+    env_id: str,
+    target_list: str = "B",
+    total_steps: int = 10_000,
+    young_modulus: float | None = None,
+    peristalsis_scale: float | None = None,
+    tissue_young_modulus: float | None = None,
+    seed: int = 0,
+    out: str | Path | None = None,
+    progress: bool = True,
+    on_step=None,
+) -> dict[str, Any]:
+    """Evaluate a registered controller (``jedp.controllers``) over the same sequence as a trained policy."""
+    import jedp  # noqa: F401
+    from jedp.controllers import make_controller
+
+    if total_steps <= 0:
+        raise ValueError(f"--steps must be > 0, got {total_steps}")
+    conditions = _conditions(young_modulus, peristalsis_scale, tissue_young_modulus)
+    kwargs = {k: v for k, v in conditions.items() if v is not None}
+    env = gym.make(env_id, target_list=target_list, **kwargs)
+    policy = make_controller(controller, env)
+    record = {
+        "run_dir": None,
+        "method": None,
+        "controller": controller,
+        "env_id": env_id,
+        "train_env_id": None,
+        "target_list": target_list,
+        "env_kwargs": kwargs,
+    }
+    out = (
+        Path(out)
+        if out is not None
+        else _default_out(Path("reports") / "eval" / controller, env_id, target_list, conditions, seed)
+    )
+    return _run_and_write(
+        env,
+        policy,
+        record,
+        total_steps=total_steps,
+        seed=seed,
+        out=out,
+        progress=progress,
+        on_step=on_step,
+        label=controller,
+    )
 
 
 def print_report(result: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
+    who = result["method"] or result.get("controller")
     table = Table(
-        title=f"{result['method']} on {result['env_id']} (targetlist_{result['target_list']}, "
-        f"{result['steps_run']} steps)"
+        title=f"{who} on {result['env_id']} (targetlist_{result['target_list']}, {result['steps_run']} steps)"
     )
     for col in ("target", "episodes", "SR %", "AE mm", "NS", "TL mm", "TL probe mm"):
         table.add_column(col, justify="right")
@@ -182,9 +259,9 @@ def print_report(result: dict[str, Any]) -> None:
     console = Console()
     console.print(table)
     if "per_branch" in result:
-        pb = result["per_branch"]
-        console.print(
-            f"SR upper {pb['upper']['SR']:.1f} %, lower {pb['lower']['SR']:.1f} %, "
-            f"ratio {pb['ratio']['upper_to_lower_SR']:.2f}"
-        )
+        pb = dict(result["per_branch"])
+        ratio = pb.pop("ratio", {})
+        parts = [f"SR {b} {m['SR']:.1f} %" for b, m in pb.items()]
+        parts += [f"{k.replace('_SR', '').replace('_to_', ':')} ratio {v:.2f}" for k, v in ratio.items()]
+        console.print(", ".join(parts))
     console.print(f"written to {result.get('json_path')}")

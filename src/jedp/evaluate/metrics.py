@@ -61,12 +61,17 @@ def per_target(episodes: Iterable[Episode]) -> dict[int, dict[str, float]]:
     return {k: summarize([e for e in eps if e.target_index == k]) for k in sorted({e.target_index for e in eps})}
 
 
-def per_branch(episodes: Iterable[Episode]) -> dict[str, dict[str, float]]:
-    """SR etc. per vessel branch, plus the upper:lower success-rate ratio."""
+def per_branch(episodes: Iterable[Episode], branches: Sequence[str]) -> dict[str, dict[str, float]]:
+    """SR etc. per branch (in the anatomy's order), plus the first-to-second success-rate ratio.
+
+    For the vessel that is ``upper``, ``lower`` and ``ratio.upper_to_lower_SR``.
+    """
     eps = [e for e in episodes if e.branch is not None]
-    out: dict[str, dict[str, float]] = {b: summarize([e for e in eps if e.branch == b]) for b in ("upper", "lower")}
-    up, lo = out["upper"]["SR"], out["lower"]["SR"]
-    out["ratio"] = {"upper_to_lower_SR": (up / lo) if lo and lo > 0 else float("inf") if up > 0 else float("nan")}
+    out: dict[str, dict[str, float]] = {b: summarize([e for e in eps if e.branch == b]) for b in branches}
+    if len(branches) >= 2:
+        (a, up), (b, lo) = ((n, out[n]["SR"]) for n in branches[:2])
+        ratio = (up / lo) if lo and lo > 0 else float("inf") if up > 0 else float("nan")
+        out["ratio"] = {f"{a}_to_{b}_SR": ratio}
     return out
 
 

@@ -1,4 +1,7 @@
-"""Run a policy through episodes: single episodes, or the paper's 10,000-step acquisition sequence."""
+"""Run a policy through episodes: single episodes, or the paper's 10,000-step acquisition sequence.
+
+A policy is any callable ``obs -> action``; one with a ``reset()`` method hears of every new episode.
+"""
 
 from __future__ import annotations
 
@@ -34,6 +37,9 @@ def run_episode(
     """Run one episode; return (Episode or None if cut by ``max_steps``, steps, tip path array)."""
     options = {} if target_index is None else {"target_index": target_index}
     obs, info = env.reset(seed=seed, options=options)
+    reset = getattr(policy, "reset", None)
+    if reset is not None:
+        reset()  # controllers keep per-episode state (see jedp.controllers.Controller)
     base = env.unwrapped
     tips = [base.physics.tip_pos_mm.copy()] if record_tip else []
     steps = 0
@@ -94,32 +100,3 @@ def run_sequence(
             paths.append(tips)
         k += 1
     return SequenceResult(episodes, used, 0, paths)
-
-
-def random_policy(env: gym.Env, seed: int = 0) -> Policy:
-    space = env.action_space
-    space.seed(seed)
-    return lambda obs: space.sample()
-
-
-def jacobian_controller(env: gym.Env, gain: float = 0.8) -> Policy:
-    """A classical resolved-rate baseline: ``a = gain * pinv(J_tip^T) (target - tip)`` from a snapshot J.
-
-    J is estimated with the same exploratory moves as JEDP-RL (snapshot mode, tip features), so this
-    is what the Jacobian alone buys without learning.
-    """
-    from jedp.jacobian import JacobianExploration, estimate_jacobian
-
-    probe = JacobianExploration(env, mode="snapshot", features="tip")
-    base = env.unwrapped
-
-    def act(obs: np.ndarray) -> np.ndarray:
-        d_obs, _, ok = probe.probe_observation_changes(base.observation())
-        if not ok:
-            return np.zeros(5, np.float32)
-        jac = estimate_jacobian(probe.d_actions, d_obs, 0.0)  # 5 x 3: do = J^T da
-        err = base.target_mm - base.physics.tip_pos_mm
-        da = np.linalg.pinv(jac.T, rcond=1e-3) @ err
-        return np.clip(gain * da, -0.4, 0.4).astype(np.float32)
-
-    return act

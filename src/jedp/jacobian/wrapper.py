@@ -40,12 +40,23 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from jedp.envs.layout import ACT_DIM, ACTION_LIMIT, CONTACT_GROUPS, OBS_LAYOUT, ObservationLayout
 from jedp.jacobian.estimator import DEFAULT_DELTA, DEFAULT_RIDGE, estimate_jacobian
 
-FEATURES = {"all": slice(0, 15), "tip": slice(0, 3)}
+#: Which observation entries J is estimated over: every entry (the paper) or the tip position only.
+FEATURES = ("all", "tip")
 MODES = ("physical", "snapshot")
-CONTACT_SLICE = slice(11, 15)
 J_LIMIT = 1e6
+
+
+def feature_slice(features: str, layout: ObservationLayout = OBS_LAYOUT) -> slice:
+    return slice(0, layout.dim) if features == "all" else layout.slice("tip")
+
+
+def contact_slice(layout: ObservationLayout = OBS_LAYOUT) -> slice:
+    """The contact entries (force and flag), held during collision-free probes."""
+    first, last = (layout.slice(g) for g in (CONTACT_GROUPS[0], CONTACT_GROUPS[-1]))
+    return slice(first.start, last.stop)
 
 
 class JacobianExploration(
@@ -74,11 +85,12 @@ class JacobianExploration(
             raise ValueError(f"features must be one of {tuple(FEATURES)}, got {features!r}")
         if probe_contacts not in (True, False, "auto"):
             raise ValueError(f"probe_contacts must be True, False or 'auto', got {probe_contacts!r}")
-        if not (np.isfinite(delta) and 0 < delta <= 0.4):
-            raise ValueError(f"delta must lie in (0, 0.4] (the action box), got {delta!r}")
+        if not (np.isfinite(delta) and 0 < delta <= ACTION_LIMIT):
+            raise ValueError(f"delta must lie in (0, {ACTION_LIMIT}] (the action box), got {delta!r}")
         base = env.observation_space
-        if not isinstance(base, spaces.Box) or base.shape != (15,):
-            raise ValueError(f"JacobianExploration expects the 15-D endoscope observation, got {base}")
+        layout = getattr(env.unwrapped, "layout", OBS_LAYOUT)
+        if not isinstance(base, spaces.Box) or base.shape != (layout.dim,):
+            raise ValueError(f"JacobianExploration expects the {layout.dim}-D endoscope observation, got {base}")
         self.delta = float(delta)
         self.ridge = float(ridge)
         self.mode = mode
@@ -88,7 +100,8 @@ class JacobianExploration(
         gym.utils.RecordConstructorArgs.__init__(
             self, delta=self.delta, ridge=self.ridge, mode=mode, features=features, probe_contacts=probe_contacts
         )
-        self._feat = FEATURES[features]
+        self._feat = feature_slice(features, layout)
+        self._contact = contact_slice(layout)
         self.d_a = env.action_space.shape[0]
         self.d_f = self._feat.stop - self._feat.start
         self.d_actions = self.delta * np.eye(self.d_a)
@@ -159,7 +172,7 @@ class JacobianExploration(
     def _hold_contact(self, o: np.ndarray, ref: np.ndarray) -> np.ndarray:
         o = o.astype(np.float64)
         if not self._contacts_now:
-            o[CONTACT_SLICE] = ref[CONTACT_SLICE]
+            o[self._contact] = ref[self._contact]
         return o
 
     def _augment(self, obs: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -175,10 +188,10 @@ class JacobianExploration(
         return np.concatenate([np.asarray(obs, np.float32), jac.reshape(-1)]).astype(np.float32)
 
 
-def augmented_dim(features: str = "all", d_a: int = 5, d_o: int = 15) -> int:
+def augmented_dim(features: str = "all", layout: ObservationLayout = OBS_LAYOUT, d_a: int = ACT_DIM) -> int:
     """Size of the augmented observation: ``d_o + d_a * d_f``."""
-    sl = FEATURES[features]
-    return d_o + d_a * (sl.stop - sl.start)
+    sl = feature_slice(features, layout)
+    return layout.dim + d_a * (sl.stop - sl.start)
 
 
 def describe(env: gym.Env) -> dict[str, Any]:

@@ -1,20 +1,11 @@
-"""Physics: the tendon-driven endoscope and the anatomies it moves in, built with MjSpec."""
+"""Physics: the tendon-driven endoscope and the anatomy base class, built with MjSpec.
 
-from jedp.sim.anatomy import Anatomy, GreenZone, Stomach, StomachConfig, Vessel, VesselConfig
+Concrete anatomies (stomach, vessel) are one module each in ``jedp.anatomies``.
+"""
+
+from jedp.sim.anatomy import Anatomy, GreenZone
 from jedp.sim.physics import EndoscopePhysics, PhysicsState, SimConfig
 from jedp.sim.robot import RobotConfig
 from jedp.sim.walls import TissueConfig
 
-__all__ = [
-    "Anatomy",
-    "EndoscopePhysics",
-    "GreenZone",
-    "PhysicsState",
-    "RobotConfig",
-    "SimConfig",
-    "Stomach",
-    "StomachConfig",
-    "TissueConfig",
-    "Vessel",
-    "VesselConfig",
-]
+__all__ = ["Anatomy", "EndoscopePhysics", "GreenZone", "PhysicsState", "RobotConfig", "SimConfig", "TissueConfig"]

@@ -99,7 +99,7 @@ class EndoscopePhysics:
         self._sens = {
             n: (m.sensor_adr[m.sensor(n).id], m.sensor_dim[m.sensor(n).id]) for n in ("tip_pos", "tip_vel", "contact")
         }
-        anatomy.link_area_m2 = 2.0 * robot.radius_m * robot.link_length_m
+        anatomy.attach_robot(robot)
         # Rest lengths of the cables with the robot straight.
         mujoco.mj_forward(m, self.data)
         self.cable_rest_m = self.data.ten_length[self.tendon_ids].copy()

@@ -1,4 +1,4 @@
-"""Training callbacks: the episode curve on disk and atomic, resumable checkpoints."""
+"""Training callbacks: the episode curve on disk, atomic exact-resume checkpoints, and stop requests."""
 
 from __future__ import annotations
 
@@ -14,55 +14,10 @@ from pathlib import Path
 
 from stable_baselines3.common.callbacks import BaseCallback
 
+from jedp.runs.folder import EPISODE_FIELDS, read_episodes
 from jedp.train import resume_state
 
-EPISODE_FIELDS = ("step", "episode", "reward", "length", "success", "path_mm", "probe_path_mm", "distance_mm", "wall_s")
-
-
-def read_episodes(path: str | Path) -> list[dict[str, float]]:
-    path = Path(path)
-    if not path.exists():
-        return []
-    with path.open(newline="") as fh:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
-
-
-def truncate_episodes(path: Path, max_step: int) -> int:
-    """Drop rows logged after ``max_step`` (they belong to progress a resumed run will redo)."""
-    rows = [r for r in read_episodes(path) if r["step"] <= max_step]
-    tmp = path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=EPISODE_FIELDS)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: (int(r[k]) if k in ("step", "episode", "length") else r[k]) for k in EPISODE_FIELDS})
-    os.replace(tmp, path)
-    return len(rows)
-
-
-def purge_tensorboard(tb_dir: Path, max_step: int) -> int:
-    """Drop TensorBoard records logged after ``max_step`` (a resumed run logs those steps again).
-
-    Each event file is rewritten without them and replaced atomically. Returns how many were dropped.
-    """
-    from tensorboard.backend.event_processing.event_file_loader import RawEventFileLoader
-    from tensorboard.compat.proto.event_pb2 import Event
-    from tensorboard.summary.writer.record_writer import RecordWriter
-
-    dropped = 0
-    for path in sorted(Path(tb_dir).glob("**/events.out.tfevents.*")):
-        records = list(RawEventFileLoader(str(path)).Load())
-        keep = [r for r in records if Event.FromString(r).step <= max_step]
-        if len(keep) == len(records):
-            continue
-        dropped += len(records) - len(keep)
-        tmp = path.with_name(f".{path.name}.tmp")
-        with tmp.open("wb") as fh:
-            writer = RecordWriter(fh)
-            for r in keep:
-                writer.write(r)
-        os.replace(tmp, path)
-    return dropped
+__all__ = ["EPISODE_FIELDS", "Checkpoint", "EpisodeLog", "StepHook", "StopRequest", "read_episodes", "save_checkpoint"]
 
 
 class EpisodeLog(BaseCallback):
@@ -157,14 +112,6 @@ def save_checkpoint(model, run_dir: Path, *, episodes: int, wall_s: float, keep:
     for old in sorted(ck_root.glob("ckpt_*"))[:-keep]:
         shutil.rmtree(old, ignore_errors=True)
     return final
-
-
-def latest_checkpoint(run_dir: Path) -> tuple[Path, dict] | None:
-    pointer = Path(run_dir) / "checkpoints" / "latest.json"
-    if not pointer.exists():
-        return None
-    meta = json.loads(pointer.read_text())
-    return pointer.parent / meta["checkpoint"], meta
 
 
 class StopRequest:

@@ -40,13 +40,21 @@ def _parse_policy_kwargs(text: str) -> dict[str, Any]:
     return ev(tree.body)
 
 
+def _anatomy_entry_key(env_id: str) -> str:
+    """The ppo.yml entry an anatomy names for its env (``AnatomyEntry.hyperparams``), else ``env_id``."""
+    from jedp.anatomies import ANATOMIES
+
+    return next((e.hyperparams_key for e in ANATOMIES.values() if e.env_id == env_id), env_id)
+
+
 def load_hyperparams(env_id: str, path: str | Path | None = None) -> dict[str, Any]:
     """Return ``{"ppo": kwargs for PPO(...), "normalize": VecNormalize kwargs, "callbacks": [...], ...}``."""
     path = Path(path) if path else DEFAULT_HYPERPARAMS
     table = yaml.safe_load(Path(path).read_text())
-    if env_id not in table:
-        raise KeyError(f"no hyperparameters for {env_id!r} in {path} (have {sorted(table)})")
-    raw = dict(table[env_id])
+    key = env_id if env_id in table else _anatomy_entry_key(env_id)
+    if key not in table:
+        raise ValueError(f"no hyperparameters for {env_id!r} in {path} (have {sorted(table)})")
+    raw = dict(table[key])
     ppo = {k: v for k, v in raw.items() if k not in _ZOO_ONLY}
     if "policy_kwargs" in ppo:
         ppo["policy_kwargs"] = _parse_policy_kwargs(ppo["policy_kwargs"])

@@ -1,0 +1,24 @@
+"""Anatomies: one module per anatomy (geometry, wall motion, green zones, env id, episode length, insertion
+range, target lists, hyperparameter entry), gathered in one registry.
+
+To add an anatomy: write a module like ``stomach.py`` (an ``Anatomy`` subclass plus one
+``register_anatomy(AnatomyEntry(...))`` call) and import it below, or register it from your own code and
+call ``jedp.envs.register_envs()``.
+"""
+
+from jedp.anatomies import stomach, vessel  # noqa: F401  (each module registers itself)
+from jedp.anatomies.registry import ANATOMIES, AnatomyEntry, anatomy_of_env, get_anatomy, register_anatomy
+from jedp.anatomies.stomach import Stomach, StomachConfig
+from jedp.anatomies.vessel import Vessel, VesselConfig
+
+__all__ = [
+    "ANATOMIES",
+    "AnatomyEntry",
+    "Stomach",
+    "StomachConfig",
+    "Vessel",
+    "VesselConfig",
+    "anatomy_of_env",
+    "get_anatomy",
+    "register_anatomy",
+]

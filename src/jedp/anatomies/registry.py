@@ -1,0 +1,77 @@
+"""The anatomy registry: everything the rest of the package needs to know about an anatomy, in one entry."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from jedp.sim.anatomy import Anatomy
+
+
+@dataclass(frozen=True)
+class AnatomyEntry:
+    """One anatomy: how to build it, its env, its targets and its training settings."""
+
+    name: str
+    """Registry key (``jedp targets --anatomy NAME``)."""
+    env_id: str
+    """The Gymnasium id it is registered under (``import jedp`` registers every entry)."""
+    make: Callable[..., Anatomy]
+    """``make(peristalsis_scale=1.0, tissue_young_modulus=None) -> Anatomy``: the two knobs the study varies."""
+    max_episode_steps: int
+    """Episode length (RL steps) of the registered env."""
+    insertion_max_mm: float
+    """Insertion range of the robot in this anatomy."""
+    scripted_actuation: Callable[[np.random.Generator], list[np.ndarray]] | None = None
+    """Waypoints (C1..C4, M in mm) of one target-generating episode (``jedp targets``)."""
+    min_target_separation_mm: float = 7.0
+    """Least distance between any two generated targets."""
+    targets_file: str | None = None
+    """Target lists: a file name under ``jedp/data/targets/``, or an absolute path; None: explicit arrays only."""
+    hyperparams: str | None = None
+    """Entry of ``jedp/data/ppo.yml`` to train with (default: ``env_id``)."""
+    branches: tuple[str, ...] = ()
+    """Branch labels of the targets, in report order (empty for unbranched anatomies)."""
+    tissue_young_modulus: float | None = None
+    """Default wall Young's modulus (Pa), shown in the CLI's help."""
+
+    def targets_path(self) -> Path | None:
+        if self.targets_file is None:
+            return None
+        path = Path(self.targets_file)
+        return path if path.is_absolute() else Path(str(resources.files("jedp") / "data" / "targets" / path))
+
+    @property
+    def hyperparams_key(self) -> str:
+        return self.hyperparams or self.env_id
+
+
+ANATOMIES: dict[str, AnatomyEntry] = {}
+
+
+def register_anatomy(entry: AnatomyEntry) -> AnatomyEntry:
+    """Add an anatomy; ``jedp.envs.register_envs()`` then registers its env id with Gymnasium."""
+    clash = next((e for e in ANATOMIES.values() if e.env_id == entry.env_id and e.name != entry.name), None)
+    if clash is not None:
+        raise ValueError(f"env id {entry.env_id!r} already belongs to anatomy {clash.name!r}")
+    ANATOMIES[entry.name] = entry
+    return entry
+
+
+def get_anatomy(name: str) -> AnatomyEntry:
+    try:
+        return ANATOMIES[name]
+    except KeyError:
+        raise ValueError(f"unknown anatomy {name!r}; registered: {', '.join(ANATOMIES)}") from None
+
+
+def anatomy_of_env(env_id: str) -> AnatomyEntry:
+    """The entry registered under a Gymnasium id."""
+    for entry in ANATOMIES.values():
+        if entry.env_id == env_id:
+            return entry
+    raise ValueError(f"no anatomy is registered as {env_id!r}; registered: {[e.env_id for e in ANATOMIES.values()]}")

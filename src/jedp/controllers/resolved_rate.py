@@ -1,0 +1,56 @@
+"""Resolved-rate control on an estimated tip Jacobian: ``a = gain * pinv(J^T) (target - tip)``.
+
+``jacobian`` re-estimates J before every step from snapshot probes (an oracle: the probes are rewound,
+so estimating costs no motion) with ridge 0 and the tip features: what the Jacobian alone buys without
+learning. ``fixed-jacobian`` estimates J once, at the start pose of each episode, and keeps it.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from jedp.controllers.base import Controller, register_controller
+from jedp.envs.layout import clip_action
+from jedp.jacobian import JacobianExploration, estimate_jacobian
+
+
+class _ResolvedRate(Controller):
+    def __init__(self, env: gym.Env, gain: float = 0.8) -> None:
+        super().__init__(env)
+        self.gain = float(gain)
+        self.probe = JacobianExploration(env, mode="snapshot", features="tip")
+        self.jacobian: np.ndarray | None = None
+
+    def estimate(self) -> np.ndarray | None:
+        """The tip Jacobian (actions x 3) from snapshot probes at the current state; None if unstable."""
+        d_obs, _, ok = self.probe.probe_observation_changes(self.base.observation())
+        return estimate_jacobian(self.probe.d_actions, d_obs, 0.0) if ok else None
+
+    def step_toward_target(self, jac: np.ndarray) -> np.ndarray:
+        err = self.base.target_mm - self.base.physics.tip_pos_mm
+        return clip_action(self.gain * (np.linalg.pinv(jac.T, rcond=1e-3) @ err))
+
+
+@register_controller("jacobian")
+class JacobianController(_ResolvedRate):
+    """Re-estimates J every step."""
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        jac = self.estimate()
+        if jac is None:
+            return np.zeros(self.env.action_space.shape, np.float32)
+        return self.step_toward_target(jac)
+
+
+@register_controller("fixed-jacobian")
+class FixedJacobianController(_ResolvedRate):
+    """One J per episode, estimated at the start pose."""
+
+    def reset(self) -> None:
+        self.jacobian = self.estimate()
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        if self.jacobian is None:
+            return np.zeros(self.env.action_space.shape, np.float32)
+        return self.step_toward_target(self.jacobian)

@@ -1,0 +1,60 @@
+"""Observation and action layouts: names -> slices, and the action limit, defined once.
+
+A layout belongs to an env variant (``EndoscopeEnv.layout``); code outside ``envs/`` asks the env for its
+layout instead of typing sizes and slices.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """Named groups of a flat observation vector, in order."""
+
+    groups: tuple[tuple[str, tuple[str, ...]], ...]
+    """(group name, the names of its entries), in observation order."""
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(n for _, names in self.groups for n in names)
+
+    @property
+    def dim(self) -> int:
+        return len(self.names)
+
+    def slice(self, group: str) -> slice:
+        """The slice of ``group`` in the observation vector."""
+        start = 0
+        for name, names in self.groups:
+            if name == group:
+                return slice(start, start + len(names))
+            start += len(names)
+        raise KeyError(f"no observation group {group!r}; have {[g for g, _ in self.groups]}")
+
+
+#: The paper's 15-D state, with the tip position measured from the target (see ``EndoscopeEnv``).
+OBS_LAYOUT = ObservationLayout(
+    (
+        ("tip", ("tip_minus_target_x_mm", "tip_minus_target_y_mm", "tip_minus_target_z_mm")),
+        ("tip_velocity", ("tip_vx_mm_s", "tip_vy_mm_s", "tip_vz_mm_s")),
+        ("actuation", ("C1_mm", "C2_mm", "C3_mm", "C4_mm", "M_mm")),
+        ("contact_force", ("contact_fx_n", "contact_fy_n", "contact_fz_n")),
+        ("contact_flag", ("contact_flag",)),
+    )
+)
+#: The contact entries (force and flag), which collision-free probes cannot observe.
+CONTACT_GROUPS = ("contact_force", "contact_flag")
+
+ACTION_NAMES = ("C1", "C2", "C3", "C4", "M")
+ACT_DIM = len(ACTION_NAMES)
+#: Actions are increments in [-ACTION_LIMIT, ACTION_LIMIT] per DOF.
+ACTION_LIMIT = 0.4
+
+
+def clip_action(action: np.ndarray) -> np.ndarray:
+    """An action clipped into the box, as float32 (what controllers hand to ``step``)."""
+    return np.clip(action, -ACTION_LIMIT, ACTION_LIMIT).astype(np.float32)

@@ -1,0 +1,93 @@
+"""How the shipped target lists are generated (``jedp targets``).
+
+Every target is a tip position the robot actually reached in simulation: the generator drives the real
+environment with the anatomy's scripted actuation (recorded with the target), with the anatomy's motion
+switched off, and keeps the final tip position if it lies in a green zone and at least the anatomy's
+``min_target_separation_mm`` from every other target. The first 10 accepted targets form ``targetlist_A``
+(training), the next 10 ``targetlist_B`` (evaluation): one seed, one spatial distribution, no overlap.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from jedp.anatomies import get_anatomy
+from jedp.envs.endoscope_env import AnatomyEnv
+from jedp.envs.layout import ACTION_LIMIT
+from jedp.envs.targets import LIST_KEYS, Target
+
+TARGET_SEED = 20250101
+LIST_SIZE = 10
+
+
+def generate_target_lists(anatomy: str, *, seed: int = TARGET_SEED, max_tries: int = 600, progress: bool = False):
+    """Generate targetlist_A and targetlist_B for ``anatomy`` by driving the real environment."""
+    entry = get_anatomy(anatomy)
+    if entry.scripted_actuation is None:
+        raise ValueError(f"anatomy {anatomy!r} has no scripted actuation to generate targets with")
+    env = AnatomyEnv(anatomy, peristalsis_scale=0.0, target_list=np.zeros((1, 3)))
+    rng = np.random.default_rng(seed)
+    gains = env.action_gains_mm
+    accepted: list[Target] = []
+    zones = env.physics.anatomy.green_zones
+    min_sep = entry.min_target_separation_mm
+    counts = {z.branch: 0 for z in zones}
+    for _ in range(max_tries):
+        if len(accepted) == 2 * LIST_SIZE:
+            break
+        env.reset(seed=int(rng.integers(2**31)))
+        waypoints = entry.scripted_actuation(rng)
+        for wp in waypoints:
+            # Move at the largest allowed action until the waypoint is reached, then let it settle.
+            for _ in range(400):
+                delta = (wp - env.physics.actuation_mm) / gains
+                if np.abs(delta).max() < 1e-9:
+                    break
+                env.step(np.clip(delta, -ACTION_LIMIT, ACTION_LIMIT).astype(np.float32))
+            for _ in range(10):
+                env.step(np.zeros(5, np.float32))
+        tip = env.physics.tip_pos_mm.copy()
+        zone = next((z for z in zones if z.contains(tip)), None)
+        if zone is None:
+            continue
+        branch = env.physics.anatomy.branch_of(tip)
+        if zone.branch is not None and branch != zone.branch:
+            continue
+        # Balance branches so each list holds both.
+        if zone.branch is not None and counts[zone.branch] >= LIST_SIZE:
+            continue
+        if any(np.linalg.norm(tip - np.array(t.position_mm)) < min_sep for t in accepted):
+            continue
+        counts[zone.branch] += 1
+        accepted.append(
+            Target(tuple(round(float(x), 3) for x in tip), branch, tuple(round(float(x), 4) for x in waypoints[-1]))
+        )
+        if progress:
+            print(f"  target {len(accepted):2d}: {np.round(tip, 1)} {branch or ''}")
+    env.close()
+    if len(accepted) < 2 * LIST_SIZE:
+        raise RuntimeError(f"only {len(accepted)} reachable targets found for {anatomy} in {max_tries} tries")
+    if zones[0].branch is not None:
+        # Interleave branches so that A and B each hold 5 upper and 5 lower.
+        by = {b: [t for t in accepted if t.branch == b] for b in counts}
+        mixed = [t for pair in zip(*by.values(), strict=True) for t in pair]
+        accepted = mixed
+    return {"A": accepted[:LIST_SIZE], "B": accepted[LIST_SIZE:]}
+
+
+def write_target_lists(anatomy: str, lists: dict[str, list[Target]], path: Path | None = None) -> Path:
+    path = path or get_anatomy(anatomy).targets_path()
+    payload = {
+        "anatomy": anatomy,
+        "seed": TARGET_SEED,
+        "generator": "jedp targets (jedp.envs.target_generation.generate_target_lists)",
+        "units": "mm, world frame (origin at the end of the entry guide)",
+        **{key: [asdict(t) for t in lists[key]] for key in LIST_KEYS},
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(payload, indent=1) + "\n")
+    return path

@@ -1,0 +1,96 @@
+"""The method registry: PPO-RL and JEDP-RL today (the baselines issue adds more)."""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+
+from jedp.envs.layout import OBS_LAYOUT
+from jedp.jacobian.wrapper import JacobianExploration, augmented_dim
+
+
+@dataclass(frozen=True)
+class Method:
+    """One learned method of the study."""
+
+    name: str
+    """Registry key and ``--method`` value."""
+    label: str
+    """Name in tables and figure legends."""
+    color: str
+    """Matplotlib colour in figures."""
+    wrap: Callable[[gym.Env, Mapping[str, Any]], gym.Env]
+    """Wraps a base env for this method, given the run's method settings (``TrainConfig.jacobian``)."""
+    observation_dim: Callable[[Mapping[str, Any]], int]
+    """Size of the observation the policy sees, given the method settings."""
+    observation_flags: Callable[[Mapping[str, Any]], str]
+    """The CLI flags that decide the observation (named in compatibility errors)."""
+    algorithm: str = "stable_baselines3.PPO"
+    """Import path of the SB3 algorithm class."""
+    settings_keys: tuple[str, ...] = field(default=())
+    """Method settings that change the observation (compared when fine-tuning)."""
+
+    def algorithm_class(self) -> type:
+        module, name = self.algorithm.rsplit(".", 1)
+        return getattr(importlib.import_module(module), name)
+
+    def load(self, path, **kwargs):
+        """The algorithm's ``load`` on CPU, with a one-line error for a truncated or corrupt file."""
+        import zipfile
+
+        try:
+            return self.algorithm_class().load(path, device="cpu", **kwargs)
+        except (zipfile.BadZipFile, EOFError, KeyError, RuntimeError) as exc:
+            raise ValueError(f"{path} is truncated or corrupt ({type(exc).__name__}: {exc})") from None
+
+
+METHODS: dict[str, Method] = {}
+
+
+def register(method: Method) -> Method:
+    if method.name in METHODS:
+        raise ValueError(f"method {method.name!r} is already registered")
+    METHODS[method.name] = method
+    return method
+
+
+def get_method(name: str) -> Method:
+    try:
+        return METHODS[name]
+    except KeyError:
+        raise ValueError(f"unknown method {name!r}; registered: {', '.join(METHODS)}") from None
+
+
+def method_names() -> tuple[str, ...]:
+    return tuple(METHODS)
+
+
+def _jedp_wrap(env: gym.Env, settings: Mapping[str, Any]) -> gym.Env:
+    return JacobianExploration(env, **settings)
+
+
+register(
+    Method(
+        name="ppo",
+        label="PPO-RL",
+        color="tab:blue",
+        wrap=lambda env, settings: env,
+        observation_dim=lambda settings: OBS_LAYOUT.dim,
+        observation_flags=lambda settings: "--method ppo",
+    )
+)
+register(
+    Method(
+        name="jedp",
+        label="JEDP-RL",
+        color="tab:red",
+        wrap=_jedp_wrap,
+        observation_dim=lambda settings: augmented_dim(settings.get("features", "all")),
+        observation_flags=lambda settings: f"--method jedp --features {settings.get('features', 'all')}",
+        settings_keys=("features",),
+    )
+)

@@ -1,0 +1,62 @@
+"""``TrainConfig``: everything that defines a training run (saved as ``config.yaml`` in its run folder)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+from jedp.jacobian.estimator import DEFAULT_DELTA, DEFAULT_RIDGE
+from jedp.methods import method_names
+
+VEC_ENVS = ("auto", "thread", "subproc", "dummy")
+
+
+def default_jacobian_settings() -> dict[str, Any]:
+    return {"delta": DEFAULT_DELTA, "ridge": DEFAULT_RIDGE, "mode": "physical"}
+
+
+@dataclass
+class TrainConfig:
+    """Everything that defines a training run (saved as ``config.yaml`` in the run folder)."""
+
+    method: str = "jedp"
+    """A registered method (``jedp.methods``): ``ppo`` (PPO-RL, 15-D observation) or ``jedp`` (JEDP-RL:
+    the observation augmented with vec(J))."""
+    env_id: str = "JEDP/Stomach-v0"
+    """Registered environment id."""
+    steps: int = 100_000
+    """Total environment steps (summed over the vectorized envs)."""
+    seed: int = 0
+    """Seed of PPO and of the environments (env i gets seed + i)."""
+    n_envs: int = field(default_factory=lambda: os.cpu_count() or 1)
+    """Parallel environments (see ``vec_env``)."""
+    out: str = "runs"
+    """Parent folder of the run folder."""
+    hyperparams: str | None = None
+    """rl-zoo3-style YAML of PPO hyperparameters (default: jedp/data/ppo.yml)."""
+    checkpoint_every: int = 20_000
+    """Environment steps between atomic checkpoints (taken between rollouts, after PPO's update)."""
+    checkpoint_every_s: float = 120.0
+    """Wall-clock seconds between checkpoints, whichever of the two comes first."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments for ``gym.make`` (e.g. young_modulus, peristalsis_scale, target_list)."""
+    jacobian: dict[str, Any] = field(default_factory=default_jacobian_settings)
+    """The method's settings: JacobianExploration's keyword arguments for ``jedp`` (unused by ``ppo``)."""
+    finetune_from: str | None = None
+    """Run folder whose final model (and normalization) initializes this run."""
+    vec_env: str = "auto"
+    """``thread`` (envs stepped in parallel threads: MuJoCo releases the GIL), ``subproc`` (SB3's
+    SubprocVecEnv, one process per env), ``dummy`` (sequential) or ``auto`` (thread when n_envs > 1)."""
+
+    def __post_init__(self) -> None:
+        if self.method not in method_names():
+            raise ValueError(f"method must be one of {method_names()}, got {self.method!r}")
+        if self.steps <= 0:
+            raise ValueError(f"steps must be > 0, got {self.steps}")
+        if self.n_envs < 1:
+            raise ValueError(f"n_envs must be >= 1, got {self.n_envs}")
+        if not self.checkpoint_every_s > 0:
+            raise ValueError(f"checkpoint_every_s must be > 0, got {self.checkpoint_every_s}")
+        if self.vec_env not in VEC_ENVS:
+            raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")

@@ -1,0 +1,245 @@
+"""Run folders: what train writes and evaluate, study and report read.
+
+A run folder ``runs/{env}__{method}__{seed}__{time}/`` holds:
+
+| file                 | content                                                             |
+|----------------------|---------------------------------------------------------------------|
+| ``config.yaml``      | the resolved ``TrainConfig`` and hyperparameters, package versions  |
+| ``command.txt``      | the exact command line                                              |
+| ``tb/``              | TensorBoard logs (incl. ``train/kl_target``, the adaptive delta)    |
+| ``episodes.csv``     | one row per training episode: step, reward, length, success, path  |
+| ``checkpoints/``     | atomic checkpoints (model, VecNormalize, exact-resume state) and ``latest.json`` |
+| ``model.zip``, ``vecnormalize.pkl`` | the final policy and its observation statistics      |
+| ``convergence.json`` | steps to convergence (see ``jedp.runs.convergence``)                |
+| ``summary.json``     | steps, wall time and throughput                                     |
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import pickle
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from jedp.methods import get_method
+from jedp.runs.config import TrainConfig
+
+EPISODE_FIELDS = ("step", "episode", "reward", "length", "success", "path_mm", "probe_path_mm", "distance_mm", "wall_s")
+
+
+# ---------------------------------------------------------------------------------------------- files
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` so that a kill leaves either the old file or the new one, never half of one."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def run_name(cfg: TrainConfig) -> str:
+    return f"{cfg.env_id.replace('/', '-')}__{cfg.method}__{cfg.seed}__{int(time.time())}"
+
+
+def versions() -> dict[str, str]:
+    import gymnasium as gym
+    import mujoco
+    import stable_baselines3
+    import torch
+
+    import jedp
+
+    return {
+        "jedp": jedp.__version__,
+        "mujoco": mujoco.__version__,
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": str(torch.__version__),
+        "gymnasium": gym.__version__,
+        "python": platform.python_version(),
+        "machine": f"{platform.platform()} ({os.cpu_count()} CPUs)",
+    }
+
+
+def create_run_dir(cfg: TrainConfig, hyperparams: dict, argv: list[str] | None) -> Path:
+    """A new run folder with its resolved config and the command that made it."""
+    run_dir = Path(cfg.out) / run_name(cfg)
+    while run_dir.exists():  # two runs started within the same second
+        time.sleep(1.0)
+        run_dir = Path(cfg.out) / run_name(cfg)
+    run_dir.mkdir(parents=True)
+    resolved = {"train": jsonable(dataclasses.asdict(cfg)), "hyperparams": jsonable(hyperparams), "versions": versions()}
+    write_atomic(run_dir / "command.txt", shlex.join(argv or sys.argv) + "\n")
+    # config.yaml last: its presence is what marks a folder as a run (and a study as having started it).
+    write_atomic(run_dir / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))
+    return run_dir
+
+
+def load_run_config(run_dir: str | Path) -> TrainConfig:
+    path = Path(run_dir) / "config.yaml"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir} is not a run folder (no config.yaml)")
+    raw = yaml.safe_load(path.read_text())
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    return TrainConfig(**{k: v for k, v in raw["train"].items() if k in names})
+
+
+def update_config_steps(run_dir: Path, steps: int) -> None:
+    path = run_dir / "config.yaml"
+    raw = yaml.safe_load(path.read_text())
+    raw["train"]["steps"] = steps
+    write_atomic(path, yaml.safe_dump(raw, sort_keys=False))
+
+
+def read_summary(run_dir: Path) -> dict[str, Any]:
+    path = Path(run_dir) / "summary.json"
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, type):
+        return f"{obj.__module__}.{obj.__name__}"
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, str):
+        return str(obj)
+    return obj
+
+
+# ---------------------------------------------------------------------------------------------- episodes
+def read_episodes(path: str | Path) -> list[dict[str, float]]:
+    path = Path(path)
+    if not path.exists():
+        return []
+    with path.open(newline="") as fh:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+def truncate_episodes(path: Path, max_step: int) -> int:
+    """Drop rows logged after ``max_step`` (they belong to progress a resumed run will redo)."""
+    rows = [r for r in read_episodes(path) if r["step"] <= max_step]
+    tmp = path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=EPISODE_FIELDS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: (int(r[k]) if k in ("step", "episode", "length") else r[k]) for k in EPISODE_FIELDS})
+    os.replace(tmp, path)
+    return len(rows)
+
+
+def purge_tensorboard(tb_dir: Path, max_step: int) -> int:
+    """Drop TensorBoard records logged after ``max_step`` (a resumed run logs those steps again).
+
+    Each event file is rewritten without them and replaced atomically. Returns how many were dropped.
+    """
+    from tensorboard.backend.event_processing.event_file_loader import RawEventFileLoader
+    from tensorboard.compat.proto.event_pb2 import Event
+    from tensorboard.summary.writer.record_writer import RecordWriter
+
+    dropped = 0
+    for path in sorted(Path(tb_dir).glob("**/events.out.tfevents.*")):
+        records = list(RawEventFileLoader(str(path)).Load())
+        keep = [r for r in records if Event.FromString(r).step <= max_step]
+        if len(keep) == len(records):
+            continue
+        dropped += len(records) - len(keep)
+        tmp = path.with_name(f".{path.name}.tmp")
+        with tmp.open("wb") as fh:
+            writer = RecordWriter(fh)
+            for r in keep:
+                writer.write(r)
+        os.replace(tmp, path)
+    return dropped
+
+
+def write_convergence(run_dir: Path) -> dict:
+    from jedp.runs.convergence import detect_convergence
+
+    rows = read_episodes(Path(run_dir) / "episodes.csv")
+    steps = np.array([r["step"] for r in rows])
+    out = {
+        "episode_reward": detect_convergence(steps, np.array([r["reward"] for r in rows])).to_dict(),
+        "success_rate": detect_convergence(
+            steps, np.array([r["success"] for r in rows]), metric="success_rate"
+        ).to_dict(),
+    }
+    (Path(run_dir) / "convergence.json").write_text(json.dumps(out, indent=1))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- checkpoints
+def latest_checkpoint(run_dir: Path) -> tuple[Path, dict] | None:
+    pointer = Path(run_dir) / "checkpoints" / "latest.json"
+    if not pointer.exists():
+        return None
+    meta = json.loads(pointer.read_text())
+    return pointer.parent / meta["checkpoint"], meta
+
+
+# ---------------------------------------------------------------------------------------------- compatibility
+def check_finetune_compatible(src: Path, src_cfg: TrainConfig, cfg: TrainConfig) -> None:
+    """Refuse to fine-tune a model whose observation differs from the new run's, naming settings and sizes."""
+    old, new = get_method(src_cfg.method), get_method(cfg.method)
+    a, b = old.observation_flags(src_cfg.jacobian), new.observation_flags(cfg.jacobian)
+    if a != b:
+        raise ValueError(
+            f"{src} was trained with {a} ({old.observation_dim(src_cfg.jacobian)}-D observations) but this run "
+            f"uses {b} ({new.observation_dim(cfg.jacobian)}-D): fine-tune with the same settings as the model "
+            "was trained with"
+        )
+
+
+def check_observation_compatible(model_shape: tuple[int, ...], env_shape: tuple[int, ...], source: str) -> None:
+    """Raise a clear error when a saved policy and an env disagree on the observation size."""
+    if tuple(model_shape) != tuple(env_shape):
+        raise ValueError(
+            f"the model in {source} expects {model_shape[0]}-D observations but this environment gives "
+            f"{env_shape[0]}-D: train/fine-tune/evaluate with the same --method and --features as the model "
+            "was trained with"
+        )
+
+
+# ---------------------------------------------------------------------------------------------- loading
+def load_vecnormalize(path: Path, venv):
+    """``VecNormalize.load`` with a one-line error for a truncated or corrupt file."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    try:
+        return VecNormalize.load(str(path), venv)
+    except (pickle.UnpicklingError, EOFError, AttributeError, ValueError, TypeError) as exc:
+        raise ValueError(f"{path} is truncated or corrupt ({type(exc).__name__}: {exc})") from None
+
+
+def load_normalization(path: Path):
+    """The saved VecNormalize object (without an env) for evaluation, or None when there is none."""
+    if not path.exists():
+        return None
+    try:
+        with path.open("rb") as fh:
+            return pickle.load(fh)
+    except (pickle.UnpicklingError, EOFError, AttributeError, ValueError) as exc:
+        raise ValueError(f"{path} is truncated or corrupt ({type(exc).__name__}: {exc})") from None
+
+
+def load_model(run_dir: Path, method: str | None = None, path: Path | None = None, **kwargs):
+    """A run's saved model (``model.zip`` or ``path``), loaded with its method's algorithm."""
+    run_dir = Path(run_dir)
+    method = method or load_run_config(run_dir).method
+    path = path or run_dir / "model.zip"
+    if not path.exists():
+        raise FileNotFoundError(f"{run_dir} has no {path.name} (not a finished training run)")
+    return get_method(method).load(path, **kwargs)
