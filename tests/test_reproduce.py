@@ -10,6 +10,21 @@ from pathlib import Path
 
 import pytest
 
+from jedp.study import (
+    EVALUATE,
+    FINETUNE,
+    TABLE2,
+    TRAIN,
+    TRAIN_ENV,
+    TRANSFER_ENV,
+    LocalExecutor,
+    Stage,
+    StudyConfig,
+    build_grid,
+    collect_results,
+    dependency_order,
+)
+
 CLAIM_KEYS = {"claim", "paper", "ours", "verdict"}
 
 
@@ -61,6 +76,9 @@ def test_results_schema(smoke):
         assert {"zero_shot", "finetuned", "finetuned_branch"} <= set(v)
         assert set(v["finetuned_branch"]) >= {"upper", "lower", "ratio"}
     assert set(res["convergence_steps"]) == {"ppo", "jedp"}
+    # The report's videos read the env ids from here, not from literals.
+    assert (res["info"]["train_env"], res["info"]["transfer_env"]) == (TRAIN_ENV, TRANSFER_ENV)
+    assert [c["key"] for c in res["info"]["conditions"]["table2"]] == list(seed["table2"])
     evals = json.loads((out / "state.json").read_text())["evals"]
     assert len(evals) == 2 * (1 + 3 + 2)
     for path in evals.values():
@@ -105,13 +123,13 @@ def test_killed_at_every_stage_completes_with_the_uninterrupted_results(smoke, t
     same numbers as the uninterrupted study (exact resume)."""
     import os
 
-    from jedp.report.reproduce import KILL_AT_STEP_ENV, STOMACH, VESSEL, _steps_trained
-    from jedp.train.callbacks import read_episodes
+    from jedp.runs import read_episodes
+    from jedp.study import KILL_AT_STEP_ENV, TRAIN_ENV, TRANSFER_ENV, steps_trained
 
     reference, _ = smoke
     n_envs = os.cpu_count() or 1
-    train, evaluation = _steps_trained(STOMACH, 2048, n_envs), 300
-    assert _steps_trained(VESSEL, 1024, n_envs) > 300  # the fine-tune's first checkpoint comes later
+    train, evaluation = steps_trained(TRAIN_ENV, 2048, n_envs), 300
+    assert steps_trained(TRANSFER_ENV, 1024, n_envs) > 300  # the fine-tune's first checkpoint comes later
     kill_at = [
         1500,  # PPO-RL training, after its checkpoint at 1024
         train + 1500,  # JEDP-RL training
@@ -143,3 +161,110 @@ def test_killed_at_every_stage_completes_with_the_uninterrupted_results(smoke, t
     sessions = [state["timing"][k] for k in sorted(state["timing"])]
     # The report (written during the last session) counts the killed sessions too.
     assert sum(sessions[:-1]) < ours["info"]["wall_s_total"] <= sum(sessions)
+
+
+# ---------------------------------------------------------------------------------------------- the grid
+def _grid(methods=("ppo", "jedp"), seeds: int = 1) -> list[Stage]:
+    return build_grid(StudyConfig(budget="smoke", seeds=seeds, methods=methods, n_envs=2))
+
+
+def test_stage_grid_shape():
+    """2 methods x 1 seed: 2 trainings, 2 fine-tunes, 12 evaluations, each after what it needs."""
+    stages = _grid()
+    by_key = {s.key: s for s in stages}
+    assert len(by_key) == len(stages)
+    assert [s.kind for s in stages].count(TRAIN) == 2
+    assert [s.kind for s in stages].count(FINETUNE) == 2
+    assert [s.kind for s in stages].count(EVALUATE) == 12
+    for s in stages:
+        deps = [by_key[d] for d in s.deps]
+        if s.kind == TRAIN:
+            assert deps == [] and s.params["env_id"] == TRAIN_ENV
+        elif s.kind == FINETUNE:
+            assert [(d.kind, d.method, d.seed) for d in deps] == [(TRAIN, s.method, s.seed)]
+            assert dict(s.inputs) == {"finetune_from": deps[0].key} and s.params["env_id"] == TRANSFER_ENV
+        else:
+            # Each evaluation depends on exactly the run it evaluates: the fine-tune for "finetuned".
+            assert list(s.inputs) == ["run_dir"] and len(deps) == 1
+            run = deps[0]
+            assert (run.method, run.seed) == (s.method, s.seed)
+            assert run.kind == (FINETUNE if s.condition == "finetuned" else TRAIN)
+            transfer = s.condition in ("zero_shot", "finetuned")
+            assert s.params["env_id"] == (TRANSFER_ENV if transfer else TRAIN_ENV)
+            assert s.params["target_list"] == "B" and s.params["seed"] == 1000 + s.seed
+    for m in ("ppo", "jedp"):
+        conditions = [s.condition for s in stages if s.kind == EVALUATE and s.method == m]
+        assert conditions == ["table1", *[c.key for c in TABLE2], "zero_shot", "finetuned"]
+    assert all(json.loads(json.dumps(s.to_dict())) == s.to_dict() for s in stages)  # plain data, for a task queue
+    assert len(_grid(seeds=3)) == 3 * len(stages)
+    assert len(_grid(methods=("jedp",))) == len(stages) // 2
+
+
+def test_local_executor_runs_stages_in_dependency_order():
+    import random
+
+    stages = _grid(seeds=2)
+    ran: list[str] = []
+
+    def run_stage(stage, kwargs):
+        assert all(d in ran for d in stage.deps), stage.key
+        for name, dep in stage.inputs.items():
+            assert kwargs[name] == f"out:{dep}"  # a dependency's output fills the input
+        assert {k: v for k, v in kwargs.items() if k not in stage.inputs} == dict(stage.params)
+        ran.append(stage.key)
+        return f"out:{stage.key}"
+
+    shuffled = random.Random(0).sample(stages, len(stages))
+    outputs = LocalExecutor().run(shuffled, run_stage)
+    assert sorted(ran) == sorted(s.key for s in stages) and outputs == {k: f"out:{k}" for k in ran}
+    ran.clear()
+    LocalExecutor().run(stages, run_stage)
+    assert ran == [s.key for s in stages]  # the grid's own order is kept (the progress bar counts in it)
+
+    a = Stage(TRAIN, "a", {}, inputs={"x": "b"})
+    b = Stage(TRAIN, "b", {}, inputs={"x": "a"})
+    with pytest.raises(ValueError, match="cycle"):
+        dependency_order([a, b])
+    with pytest.raises(ValueError, match="unknown"):
+        dependency_order([a])
+
+
+def test_collect_results_schema():
+    """Stage outputs land where the report reads them."""
+    stages = _grid()
+
+    def fake(stage, kwargs):
+        if stage.kind != EVALUATE:
+            return f"runs/{stage.key}"
+        return {"overall": {"SR": 1.0}, "per_branch": {"upper": {"SR": 1.0}} if "vessel" in stage.key else None}
+
+    results = collect_results(stages, LocalExecutor().run(stages, fake))
+    (seed,) = results["seeds"]
+    assert seed["runs"] == {
+        "ppo": "runs/stomach_ppo_s0",
+        "jedp": "runs/stomach_jedp_s0",
+        "vessel_ppo": "runs/vessel_finetune_ppo_s0",
+        "vessel_jedp": "runs/vessel_finetune_jedp_s0",
+    }
+    assert set(seed["table1"]) == {"ppo", "jedp"}
+    assert list(seed["table2"]) == [c.key for c in TABLE2]
+    assert list(seed["vessel"]["ppo"]) == ["zero_shot", "zero_shot_branch", "finetuned", "finetuned_branch"]
+
+
+def test_study_does_not_import_the_report():
+    """Imports run downward: the study never imports jedp.report (the CLI calls the report writer)."""
+    code = "import jedp.study, sys; bad = [m for m in sys.modules if m.startswith('jedp.report')]; assert not bad, bad"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_study_config_validates():
+    with pytest.raises(ValueError, match="budget must be one of"):
+        StudyConfig(budget="huge")
+    with pytest.raises(ValueError, match="seeds must be >= 1"):
+        StudyConfig(budget="smoke", seeds=0)
+    with pytest.raises(ValueError, match="unknown method"):
+        StudyConfig(budget="smoke", methods=("nope",))
+    from jedp.methods import METHODS
+
+    assert StudyConfig().methods == tuple(METHODS)

@@ -177,10 +177,21 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from jedp.report.reproduce import reproduce
+    import time
+
+    from jedp.report.study_report import write_report
+    from jedp.study import StudyConfig, study_session
 
     out = _check_out_folder(args.out)
-    reproduce(budget=args.budget, seeds=args.seeds, out=out, argv=["jedp", *sys.argv[1:]])
+    t0 = time.time()
+    config = StudyConfig(budget=args.budget, seeds=args.seeds)
+    # The study trains and evaluates (resumably); the report only reads what it returns. Writing the report
+    # inside the session counts its time in the session's wall time, as before.
+    with study_session(config, out, argv=["jedp", *sys.argv[1:]]) as (results, info):
+        print("writing figures, videos and report", flush=True)
+        b = config.steps
+        write_report(out, results, info, video_steps=b.video_steps, video_size=b.video_size)
+    print(f"report written to {out / 'report.md'} ({time.time() - t0:.0f} s this session)")
     return 0
 
 
@@ -280,10 +291,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     e.set_defaults(fn=cmd_evaluate)
 
+    from jedp.study.budgets import BUDGETS
+
     rp = add("reproduce", help="run the whole study and write a report folder")
     rp.add_argument(
         "--budget",
-        choices=["smoke", "quick", "paper"],
+        choices=list(BUDGETS),
         default="quick",
         help="step counts: smoke (about 1.5 min, checks the pipeline), quick (about 30 min), paper (the paper's)",
     )

@@ -1,0 +1,52 @@
+"""The study behind ``jedp reproduce``: budgets, conditions, the grid of stages, executors, resume state.
+
+- ``budgets``: step counts per budget (``Budget``, ``BUDGETS``);
+- ``config``: ``StudyConfig`` (budget, seeds, methods, training and transfer env ids);
+- ``conditions``: Table I and Table II, each defined once;
+- ``stages`` / ``grid``: a ``Stage`` is one self-describing unit of work; ``build_grid`` lists them all;
+- ``executor``: the ``Executor`` protocol and ``LocalExecutor`` (in order, in-process);
+- ``runner``: ``StageRunner`` trains and evaluates one stage, reusing finished work (``state``);
+- ``results``: stage outputs into the results the report reads;
+- ``run``: ``study_session`` / ``run_study`` tie them together.
+
+This package never imports ``jedp.report``: the CLI runs the study, then writes the report.
+"""
+
+from jedp.study.budgets import BUDGETS, Budget
+from jedp.study.conditions import TABLE1, TABLE2, Condition
+from jedp.study.config import TRAIN_ENV, TRANSFER_ENV, StudyConfig
+from jedp.study.executor import Executor, LocalExecutor, dependency_order
+from jedp.study.grid import build_grid, steps_trained
+from jedp.study.progress import KILL_AT_STEP_ENV, Progress
+from jedp.study.results import collect_results
+from jedp.study.run import run_study, study_info, study_session
+from jedp.study.stages import EVALUATE, FINETUNE, KINDS, TRAIN, Stage
+from jedp.study.state import Study
+
+__all__ = [
+    "BUDGETS",
+    "EVALUATE",
+    "FINETUNE",
+    "KILL_AT_STEP_ENV",
+    "KINDS",
+    "TABLE1",
+    "TABLE2",
+    "TRAIN",
+    "TRAIN_ENV",
+    "TRANSFER_ENV",
+    "Budget",
+    "Condition",
+    "Executor",
+    "LocalExecutor",
+    "Progress",
+    "Stage",
+    "Study",
+    "StudyConfig",
+    "build_grid",
+    "collect_results",
+    "dependency_order",
+    "run_study",
+    "steps_trained",
+    "study_info",
+    "study_session",
+]

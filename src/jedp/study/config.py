@@ -1,0 +1,62 @@
+"""What one study is: its budget, seeds, methods and the two anatomies it trains in and transfers to."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+from jedp.methods import METHODS, get_method
+from jedp.study.budgets import BUDGETS, Budget
+
+TRAIN_ENV = "JEDP/Stomach-v0"
+"""Default training anatomy: training, Fig. 3, Tables I and II."""
+TRANSFER_ENV = "JEDP/Vessel-v0"
+"""Default unseen anatomy: zero-shot evaluation, fine-tuning and Fig. 5."""
+
+
+def registered_methods() -> tuple[str, ...]:
+    """Every method of the registry, in registration order."""
+    return tuple(METHODS)
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """The settings of one ``jedp reproduce`` study."""
+
+    budget: str = "quick"
+    """A key of ``BUDGETS``."""
+    seeds: int = 1
+    """Training seeds per method (0 .. seeds-1); >= 2 gives bootstrap CIs in the report."""
+    methods: tuple[str, ...] = field(default_factory=registered_methods)
+    """Registered methods to train and compare."""
+    train_env: str = TRAIN_ENV
+    """Env id of the training anatomy."""
+    transfer_env: str = TRANSFER_ENV
+    """Env id of the anatomy the policies transfer to (zero-shot, then fine-tuned)."""
+    n_envs: int = field(default_factory=lambda: os.cpu_count() or 1)
+    """Parallel envs of each training run."""
+
+    def __post_init__(self) -> None:
+        if self.budget not in BUDGETS:
+            raise ValueError(f"budget must be one of {sorted(BUDGETS)}, got {self.budget!r}")
+        if self.seeds < 1:
+            raise ValueError(f"seeds must be >= 1, got {self.seeds}")
+        if not self.methods or len(set(self.methods)) != len(self.methods):
+            raise ValueError(f"methods must be distinct and at least one, got {self.methods}")
+        for m in self.methods:
+            get_method(m)  # a one-line error naming the registered methods
+
+    @property
+    def steps(self) -> Budget:
+        return BUDGETS[self.budget]
+
+    def settings(self) -> dict[str, Any]:
+        """What a report folder's ``state.json`` pins: resuming with other settings is refused."""
+        return {
+            "budget": self.budget,
+            "seeds": self.seeds,
+            "methods": list(self.methods),
+            "train_env": self.train_env,
+            "transfer_env": self.transfer_env,
+        }

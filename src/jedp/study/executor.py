@@ -1,0 +1,58 @@
+"""Executors run a grid of stages, each after its dependencies. ``LocalExecutor``: in order, in-process.
+
+A distributed executor (e.g. Ray) implements the same ``run``: it submits each stage as a task once its
+dependencies' outputs exist, with those outputs as the task's inputs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Protocol
+
+from jedp.study.stages import Stage
+
+StageFn = Callable[[Stage, Mapping[str, Any]], Any]
+"""Runs one stage given its keyword arguments (params with inputs resolved); returns its output."""
+
+
+def dependency_order(stages: Sequence[Stage]) -> list[Stage]:
+    """The stages, each after every stage it depends on; otherwise in the given order (stable)."""
+    keys = [s.key for s in stages]
+    if len(set(keys)) != len(keys):
+        raise ValueError(f"duplicate stage keys: {sorted({k for k in keys if keys.count(k) > 1})}")
+    for s in stages:
+        missing = [d for d in s.deps if d not in keys]
+        if missing:
+            raise ValueError(f"stage {s.key!r} depends on unknown stages {missing}")
+    pending, done, order = list(stages), set(), []
+    while pending:
+        ready = next((i for i, s in enumerate(pending) if all(d in done for d in s.deps)), None)
+        if ready is None:
+            raise ValueError(f"dependency cycle among {[s.key for s in pending]}")
+        stage = pending.pop(ready)
+        order.append(stage)
+        done.add(stage.key)
+    return order
+
+
+def resolve(stage: Stage, outputs: Mapping[str, Any]) -> dict[str, Any]:
+    """The stage's keyword arguments: its params, plus each input set to its dependency's output."""
+    return {**stage.params, **{name: outputs[dep] for name, dep in stage.inputs.items()}}
+
+
+class Executor(Protocol):
+    """Runs a grid of stages."""
+
+    def run(self, stages: Sequence[Stage], run_stage: StageFn) -> dict[str, Any]:
+        """Run every stage with ``run_stage`` after its dependencies; return the outputs by stage key."""
+        ...
+
+
+class LocalExecutor:
+    """Runs the stages one after another in this process, in dependency order."""
+
+    def run(self, stages: Sequence[Stage], run_stage: StageFn) -> dict[str, Any]:
+        outputs: dict[str, Any] = {}
+        for stage in dependency_order(stages):
+            outputs[stage.key] = run_stage(stage, resolve(stage, outputs))
+        return outputs

@@ -1,0 +1,99 @@
+"""The study's grid of stages: train, fine-tune and evaluate, per method x seed x condition, as data."""
+
+from __future__ import annotations
+
+import math
+
+from jedp.study.conditions import TABLE1, TABLE2
+from jedp.study.config import StudyConfig
+from jedp.study.stages import EVALUATE, FINETUNE, TRAIN, Stage
+
+EVAL_TARGETS = "B"
+"""Every evaluation uses the unseen targets."""
+FINETUNE_TARGETS = "A"
+"""Fine-tuning uses the training targets of the transfer anatomy."""
+EVAL_SEED_OFFSET = 1000
+"""Evaluation seed = training seed + this, so evaluation episodes never replay training resets."""
+ZERO_SHOT, FINETUNED = "zero_shot", "finetuned"
+"""Conditions of the two transfer-anatomy evaluations (keys of the results' ``vessel`` entries)."""
+
+
+def steps_trained(env_id: str, steps: int, n_envs: int) -> int:
+    """PPO stops after the rollout that reaches ``steps``: the env steps a run of ``steps`` really takes."""
+    from jedp.train.hyperparams import load_hyperparams
+
+    rollout = int(load_hyperparams(env_id)["ppo"].get("n_steps", 2048)) * n_envs
+    return math.ceil(steps / rollout) * rollout
+
+
+# Stage keys keep the names of earlier state.json files (anatomy words included), so old folders resume.
+def train_key(method: str, seed: int) -> str:
+    return f"stomach_{method}_s{seed}"
+
+
+def finetune_key(method: str, seed: int) -> str:
+    return f"vessel_finetune_{method}_s{seed}"
+
+
+def _evaluation(
+    key: str, run_key: str, env_id: str, condition: str, method: str, seed: int, eval_steps: int, **env_kwargs
+) -> Stage:
+    """Evaluate the run of stage ``run_key`` in ``env_id`` (targetlist_B) under ``env_kwargs``."""
+    params = {
+        "env_id": env_id,
+        "target_list": EVAL_TARGETS,
+        "total_steps": eval_steps,
+        "seed": EVAL_SEED_OFFSET + seed,
+        **env_kwargs,
+    }
+    return Stage(
+        EVALUATE,
+        key,
+        params,
+        inputs={"run_dir": run_key},
+        steps=eval_steps,
+        method=method,
+        seed=seed,
+        condition=condition,
+    )
+
+
+def build_grid(config: StudyConfig) -> list[Stage]:
+    """Every stage of the study, each after the stages it depends on.
+
+    The order is the order a single process runs them in (and the progress bar counts): per seed, every
+    method's training first, then per method Table I, Table II, transfer zero-shot, fine-tune, fine-tuned.
+    Stage keys are those of earlier ``state.json`` files, so old report folders resume.
+    """
+    b = config.steps
+    trained = steps_trained(config.train_env, b.train_steps, config.n_envs)
+    finetuned = steps_trained(config.transfer_env, b.finetune_steps, config.n_envs)
+    stages: list[Stage] = []
+    for seed in range(config.seeds):
+        common = {"n_envs": config.n_envs, "checkpoint_every": b.checkpoint_every, "seed": seed}
+        for m in config.methods:
+            params = {**common, "method": m, "env_id": config.train_env, "steps": b.train_steps}
+            stages.append(Stage(TRAIN, train_key(m, seed), params, steps=trained, method=m, seed=seed))
+        for m in config.methods:
+            run, ft = train_key(m, seed), finetune_key(m, seed)
+            ev = {"method": m, "seed": seed, "eval_steps": b.eval_steps}
+            stages.append(
+                _evaluation(f"table1_{m}_s{seed}", run, config.train_env, TABLE1.key, **ev, **TABLE1.env_kwargs)
+            )
+            for c in TABLE2:
+                stages.append(
+                    _evaluation(f"table2_{c.key}_{m}_s{seed}", run, config.train_env, c.key, **ev, **c.env_kwargs)
+                )
+            stages.append(_evaluation(f"vessel_zeroshot_{m}_s{seed}", run, config.transfer_env, ZERO_SHOT, **ev))
+            params = {
+                **common,
+                "method": m,
+                "env_id": config.transfer_env,
+                "steps": b.finetune_steps,
+                "env_kwargs": {"target_list": FINETUNE_TARGETS},
+            }
+            stages.append(
+                Stage(FINETUNE, ft, params, inputs={"finetune_from": run}, steps=finetuned, method=m, seed=seed)
+            )
+            stages.append(_evaluation(f"vessel_finetuned_{m}_s{seed}", ft, config.transfer_env, FINETUNED, **ev))
+    return stages

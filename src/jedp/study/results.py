@@ -1,0 +1,39 @@
+"""The study's results: stage outputs gathered per seed into the dict the report reads."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from jedp.study.conditions import TABLE1, TABLE2
+from jedp.study.grid import FINETUNED, ZERO_SHOT
+from jedp.study.stages import EVALUATE, FINETUNE, TRAIN, Stage
+
+
+def collect_results(stages: Sequence[Stage], outputs: Mapping[str, Any]) -> dict[str, Any]:
+    """``{"seeds": [...]}``, one entry per seed with its run folders and evaluation metrics.
+
+    Per seed: ``runs`` (method -> training run, ``vessel_<method>`` -> fine-tuned run), ``table1``
+    (method -> metrics), ``table2`` (condition -> method -> metrics) and ``vessel`` (method -> zero-shot
+    and fine-tuned metrics with their per-branch SR).
+    """
+    table2 = {c.key for c in TABLE2}
+    seeds: dict[int, dict[str, Any]] = {}
+    for stage in stages:
+        per = seeds.setdefault(stage.seed, {"seed": stage.seed, "runs": {}, "table1": {}, "table2": {}, "vessel": {}})
+        out, m = outputs[stage.key], stage.method
+        if stage.kind == TRAIN:
+            per["runs"][m] = out
+        elif stage.kind == FINETUNE:
+            per["runs"][f"vessel_{m}"] = out
+        elif stage.kind == EVALUATE and stage.condition == TABLE1.key:
+            per["table1"][m] = out["overall"]
+        elif stage.kind == EVALUATE and stage.condition in table2:
+            per["table2"].setdefault(stage.condition, {})[m] = out["overall"]
+        elif stage.kind == EVALUATE and stage.condition in (ZERO_SHOT, FINETUNED):
+            entry = per["vessel"].setdefault(m, {})
+            entry[stage.condition] = out["overall"]
+            entry[f"{stage.condition}_branch"] = out.get("per_branch")
+        else:
+            raise ValueError(f"stage {stage.key!r}: no place in the results for {stage.kind} / {stage.condition!r}")
+    return {"seeds": [seeds[s] for s in sorted(seeds)]}

@@ -1,0 +1,78 @@
+"""``run_study``: the whole study (training, fine-tuning, evaluations) into one resumable report folder.
+
+For every seed: train each method in the training anatomy; Table I (targetlist_B); Table II (doubled
+peristalsis with altered tissue, robot E = 10000, E = 25000); transfer-anatomy zero-shot; fine-tuning in
+the transfer anatomy and re-evaluation. The report (``jedp.report``) is written from the returned
+results and info.
+
+Everything a stage produces is recorded in ``DIR/state.json`` as soon as it exists, so an interrupted
+study reuses finished runs and evaluations and resumes a half-done training from its checkpoint.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from jedp.study.conditions import TABLE1, TABLE2
+from jedp.study.config import StudyConfig
+from jedp.study.executor import Executor, LocalExecutor
+from jedp.study.grid import build_grid
+from jedp.study.progress import Progress
+from jedp.study.results import collect_results
+from jedp.study.runner import StageRunner
+from jedp.study.state import Study
+
+
+@contextmanager
+def study_session(
+    config: StudyConfig, out: str | Path, *, argv: list[str] | None = None, executor: Executor | None = None
+) -> Iterator[tuple[dict[str, Any], dict[str, Any]]]:
+    """Run (or resume) the study in ``out`` and yield ``(results, info)`` for ``jedp.report.write_report``.
+
+    The session ends with the ``with`` block: its wall time in ``state.json`` includes what the caller does
+    with the results (writing the report), while ``info["wall_s_total"]`` counts up to the last stage.
+    """
+    study = Study(Path(out), config.settings())
+    try:
+        stages = build_grid(config)
+        progress = Progress(sum(s.steps for s in stages), list(argv or sys.argv))
+        try:
+            outputs = (executor or LocalExecutor()).run(stages, StageRunner(study, progress))
+        finally:
+            progress.close()
+        results = collect_results(stages, outputs)
+        study.save()
+        yield results, study_info(config, study.wall_s_total(), progress.argv)
+    finally:
+        study.save()
+
+
+def run_study(
+    config: StudyConfig, out: str | Path, *, argv: list[str] | None = None, executor: Executor | None = None
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``study_session`` for callers that only want the results."""
+    with study_session(config, out, argv=argv, executor=executor) as (results, info):
+        return results, info
+
+
+def study_info(config: StudyConfig, wall_s_total: float, argv: list[str]) -> dict[str, Any]:
+    """What the report says about the study: settings, envs, conditions, machine, time, command."""
+    return {
+        "budget": config.budget,
+        "budget_steps": asdict(config.steps),
+        "seeds": config.seeds,
+        "methods": list(config.methods),
+        "train_env": config.train_env,
+        "transfer_env": config.transfer_env,
+        "conditions": {"table1": TABLE1.to_dict(), "table2": [c.to_dict() for c in TABLE2]},
+        "machine": f"{platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}",
+        "wall_s_total": wall_s_total,
+        "command": " ".join(argv),
+    }
