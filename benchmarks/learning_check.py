@@ -22,7 +22,7 @@ from jedp.controllers import make_controller
 from jedp.evaluate.evaluate import evaluate_run
 from jedp.evaluate.metrics import summarize
 from jedp.evaluate.rollout import run_sequence
-from jedp.report.study_report import _plot_curves, plt
+from jedp.report.study_figures import plot_curves, plt
 from jedp.train import TrainConfig, train
 
 
@@ -63,8 +63,8 @@ def main() -> None:
     rnd = run_sequence(env, make_controller("random", env, seed=args.seed), total_steps=args.eval_steps)
     results["random"] = {"eval_targetlist_A": summarize(rnd.episodes)}
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    _plot_curves(axes[0], runs, "reward", "episode reward (smoothed)")
-    _plot_curves(axes[1], runs, "success", "training success rate (smoothed)")
+    plot_curves(axes[0], runs, "reward", "episode reward (smoothed)")
+    plot_curves(axes[1], runs, "success", "training success rate (smoothed)")
     axes[1].axhline(results["random"]["eval_targetlist_A"]["SR"] / 100, color="gray", ls=":", label="random policy")
     axes[1].legend()
     fig.suptitle(f"Learning check: JEDP/Stomach-v0, {args.steps} steps per method, seed {args.seed}")

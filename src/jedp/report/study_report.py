@@ -11,12 +11,11 @@ from jedp.report.html_page import write_html
 from jedp.report.markdown import markdown
 from jedp.report.paper import paper_values
 from jedp.report.study_data import StudyData
-from jedp.report.study_figures import plot_curves, plt, write_figures
+from jedp.report.study_figures import write_figures
 from jedp.report.videos import record_videos
 
 # Older name and pyplot, kept for benchmarks/learning_check.py (``from jedp.report.study_report import ...``).
-_plot_curves = plot_curves
-__all__ = ["_plot_curves", "plt", "write_report"]
+__all__ = ["write_report"]
 
 
 def write_report(out: Path, results: dict, info: dict, *, video_steps: int = 100, video_size=(360, 480)) -> Path:

@@ -31,7 +31,7 @@ class Convergence:
     band: float
     window: int
     n_episodes: int
-    definition: str = "first step after which the smoothed curve stays >= plateau - band (jedp.train.convergence)"
+    definition: str = "first step after which the smoothed curve stays >= plateau - band (jedp.runs.convergence)"
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -14,10 +14,10 @@ from pathlib import Path
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from jedp.runs.folder import EPISODE_FIELDS, read_episodes
+from jedp.runs.folder import EPISODE_FIELDS
 from jedp.train import resume_state
 
-__all__ = ["EPISODE_FIELDS", "Checkpoint", "EpisodeLog", "StepHook", "StopRequest", "read_episodes", "save_checkpoint"]
+__all__ = ["Checkpoint", "EpisodeLog", "StepHook", "StopRequest", "save_checkpoint"]
 
 
 class EpisodeLog(BaseCallback):
