@@ -274,6 +274,65 @@ def test_probe_counts_path_separately(stomach_still):
     assert info["path_length_mm"] >= info["probe_path_mm"]
 
 
+# ---------------------------------------------------------------- trajectory length per decision
+def _decision_path(env, actions) -> tuple[dict, list[np.ndarray]]:
+    _, info = env.reset(seed=0)
+    assert info["path_per_decision_mm"] == 0.0
+    tips = [info["tip_mm"]]
+    for a in actions:
+        *_, info = env.step(a)
+        tips.append(info["tip_mm"])
+    return info, tips
+
+
+def test_decision_path_of_a_straight_insertion_equals_the_substep_path(stomach_still):
+    """At constant speed along a straight line, sampling once per decision loses nothing."""
+    from jedp.evaluate.metrics import path_length
+
+    info, tips = _decision_path(stomach_still, [action(M=0.4)] * 30)
+    assert info["path_length_mm"] > 25.0
+    assert info["path_per_decision_mm"] == pytest.approx(info["path_length_mm"], rel=1e-9)
+    assert info["path_per_decision_mm"] == pytest.approx(path_length(np.array(tips)), rel=1e-12)
+
+
+def test_decision_path_of_an_oscillation_is_shorter(stomach_still):
+    """Swinging back and forth: the tip's motion within a decision (overshoot, ringing) is only in the
+    substep sum; one sample per decision sees the chords."""
+    from jedp.evaluate.metrics import path_length
+
+    swing = [action(C1=0.4 if (k // 3) % 2 == 0 else -0.4, M=0.1) for k in range(30)]
+    info, tips = _decision_path(stomach_still, swing)
+    assert info["path_per_decision_mm"] == pytest.approx(path_length(np.array(tips)), rel=1e-12)
+    assert info["path_per_decision_mm"] < info["path_length_mm"] - 0.05
+    assert info["path_per_decision_mm"] > 0.9 * info["path_length_mm"]
+
+
+def test_probe_is_not_a_decision(stomach_still):
+    """An env-level probe moves the tip (substep path) but is not sampled on its own."""
+    env = stomach_still
+    _, info = env.reset(seed=0)
+    start = info["tip_mm"]
+    env.probe(np.array([0.4, 0.0, 0.0, 0.0, 0.0]))
+    env.probe(np.array([-0.4, 0.0, 0.0, 0.0, 0.0]))
+    assert env.path_per_decision_mm == 0.0 < env.probe_path_mm
+    *_, info = env.step(np.zeros(5, np.float32))
+    # One segment: from the reset position straight to the tip after the step.
+    assert info["path_per_decision_mm"] == pytest.approx(np.linalg.norm(info["tip_mm"] - start), rel=1e-12)
+    assert info["path_per_decision_mm"] < 0.5 * info["probe_path_mm"]
+
+
+def test_save_restore_keeps_the_decision_path(stomach):
+    env = stomach
+    env.reset(seed=2)
+    env.step(action(C2=0.3, M=0.4))
+    snap = env.save_state()
+    *_, first = env.step(action(C1=0.4, M=0.4))
+    env.reset(seed=5)
+    env.restore_state(snap)
+    *_, second = env.step(action(C1=0.4, M=0.4))
+    assert first["path_per_decision_mm"] == second["path_per_decision_mm"] > 0
+
+
 def test_save_restore_continuation_is_bitwise_identical(stomach):
     env = stomach
     rng = np.random.default_rng(11)

@@ -67,10 +67,16 @@ def stomach_factory():
     return make
 
 
+#: Bend hard towards +z without inserting: the bending section presses on the wall near the entry. (Bending
+#: while inserting never reaches the wide lumen's wall in physical mode; it only did while the probes' return
+#: move cycled the command at the limits, 6 -> 5.95 mm and 50 -> 49.875 mm, and shook the robot into it.)
+_PRESS = np.array([0, 0.4, 0, 0, 0], np.float32)
+
+
 def _drive_into_contact(env, max_steps: int = 80) -> np.ndarray:
-    """Bend hard towards +z and insert until the robot touches the wall; return the last observation."""
+    """Bend hard towards +z until the robot touches the wall; return the last observation."""
     for _ in range(max_steps):
-        obs, *_ = env.step(np.array([0, 0.4, 0, 0, 0.4], np.float32))
+        obs, *_ = env.step(_PRESS)
         if obs[14] > 0:
             return obs
     raise AssertionError("the robot never touched the wall")
@@ -191,7 +197,7 @@ def test_auto_keeps_collisions_on_when_already_touching(stomach_factory, monkeyp
     monkeypatch.setattr(base, "probe", probe_spy)
     for _ in range(20):  # keep pressing until a decision starts in contact
         seen.clear()
-        env.step(np.array([0, 0.4, 0, 0, 0.4], np.float32))
+        env.step(_PRESS)
         if touching_at_probe_start[-1]:
             break
     assert touching_at_probe_start[-1], "never in contact at the start of the probes"
@@ -208,3 +214,174 @@ def test_vessel_probes_stay_stable():
         assert info["probe_path_mm"] < 500
         if term or trunc:
             env.reset()
+
+
+# ---------------------------------------------------------------- probes at the actuator limits
+_NAMES = ("C1", "C2", "C3", "C4", "M")
+
+
+def _drive_to(env, dof: int, command_mm: float, insertion_mm: float = 0.0) -> list[np.ndarray]:
+    """Step the wrapped env until DOF ``dof`` is commanded to ``command_mm`` (and M to ``insertion_mm``),
+    checking after every step that the commanded actuation is exactly what the policy set (to 1e-12)."""
+    base = env.unwrapped
+    gains = base.action_gains_mm
+    low, high = base.actuation_limits_mm
+    goal = np.zeros(5)
+    goal[dof] = command_mm
+    if dof != 4:
+        goal[4] = insertion_mm
+    commands = []
+    for _ in range(200):
+        before = base.physics.actuation_mm.copy()
+        if np.array_equal(before, goal):
+            break
+        a = np.clip((goal - before) / gains, -0.4, 0.4).astype(np.float32)
+        env.step(a)
+        # The env's own arithmetic: the action, in float64 and clipped to the box, is integrated and clipped.
+        expected = np.clip(before + np.clip(a.astype(np.float64), -0.4, 0.4) * gains, low, high)
+        np.testing.assert_allclose(base.physics.actuation_mm, expected, rtol=0, atol=1e-12)
+        commands.append(base.physics.actuation_mm.copy())
+        if np.abs(base.physics.actuation_mm - goal).max() < 1e-9:
+            break
+    np.testing.assert_allclose(base.physics.actuation_mm, goal, atol=1e-9)
+    return commands
+
+
+@pytest.mark.parametrize("mode", ["physical", "snapshot"])
+@pytest.mark.parametrize(("dof", "command"), [(0, 6.0), (0, 5.98), (4, 50.0), (4, 49.9)])
+def test_probes_at_the_upper_limit_keep_the_policy_command(stomach_factory, mode, dof, command):
+    """At (or within delta of) an upper limit the +delta probe would be clipped and the -delta return would
+    pull the command below what the policy set (C1 6 -> 5.95 mm, M 50 -> 49.875 mm before the fix)."""
+    env = JacobianExploration(stomach_factory(peristalsis_scale=0.0), mode=mode)
+    env.reset(seed=0, options={"target_index": 0})
+    base = env.unwrapped
+    assert base.actuation_limits_mm[1][dof] == (6.0 if dof < 4 else 50.0)
+    _drive_to(env, dof, command, insertion_mm=14.0)
+    for _ in range(3):  # holding the command: every decision's probes must leave it exactly in place
+        before = base.physics.actuation_mm.copy()
+        obs, *_ = env.step(np.zeros(5, np.float32))
+        np.testing.assert_allclose(base.physics.actuation_mm, before, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(obs[6:11], before, atol=1e-5)
+    expected = np.full(5, env.delta)
+    expected[dof] = -env.delta  # the feasible direction
+    np.testing.assert_array_equal(np.diag(env.d_actions), expected)
+    np.testing.assert_array_equal(env.d_actions, np.diag(expected))
+    # The actuation entry of the column is the command's real change, as away from the limits.
+    gains = base.action_gains_mm
+    assert env.last_jacobian[dof, 6 + dof] == pytest.approx(shrinkage(0.05) * gains[dof], rel=1e-5)
+
+
+def test_probe_at_reset_in_a_range_narrower_than_a_probe(stomach_factory):
+    """A cable range of 0.03 mm < delta * gain: the probe goes by what the clip lets through, and the
+    command after reset is still zero."""
+    from jedp.sim import RobotConfig
+
+    env = JacobianExploration(stomach_factory(robot=RobotConfig(insertion_max_mm=50.0, cable_max_mm=0.03)))
+    env.reset(seed=0)
+    base = env.unwrapped
+    np.testing.assert_array_equal(base.physics.actuation_mm, np.zeros(5))
+    gains = base.action_gains_mm
+    np.testing.assert_allclose(np.diag(env.d_actions)[:4], 0.03 / gains[:4])
+    assert env.d_actions[4, 4] == env.delta
+    env.step(np.array([0.4, 0, 0, 0, 0.4], np.float32))
+    np.testing.assert_allclose(base.physics.actuation_mm, [0.03, 0, 0, 0, 1.0], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize(("dof", "below", "limit"), [(0, 5.95, 6.0), (4, 49.875, 50.0)])
+def test_column_at_the_upper_limit_matches_the_column_just_below(stomach_factory, dof, below, limit):
+    """Snapshot mode (no probe drift): the -delta column at the limit estimates what the +delta column just
+    below it does over the same actuation interval; a clipped probe gave a column of ~0 (pure drift)."""
+
+    def column(command: float) -> np.ndarray:
+        env = JacobianExploration(stomach_factory(peristalsis_scale=0.0), mode="snapshot")
+        env.reset(seed=0, options={"target_index": 0})
+        _drive_to(env, dof, command, insertion_mm=14.0)
+        for _ in range(10):
+            env.step(np.zeros(5, np.float32))
+        assert env.d_actions[dof, dof] == (env.delta if command == below else -env.delta)
+        return env.last_jacobian[dof].astype(np.float64)
+
+    j_below, j_limit = column(below), column(limit)
+    # Tip velocity and actuation entries: the tip position moves little in one 20 ms probe, so its entries
+    # are dominated by the robot's own motion (which enters with the probe's sign).
+    sl = slice(3, 11)
+    big = np.abs(j_below[sl]) > 0.2 * np.abs(j_below[sl]).max()
+    np.testing.assert_array_equal(np.sign(j_limit[sl][big]), np.sign(j_below[sl][big]))
+    ratio = np.linalg.norm(j_limit[sl]) / np.linalg.norm(j_below[sl])
+    assert 0.7 < ratio < 1.4, (j_below, j_limit)
+    cos = j_limit[sl] @ j_below[sl] / (np.linalg.norm(j_limit[sl]) * np.linalg.norm(j_below[sl]))
+    assert cos > 0.95, (j_below, j_limit)
+
+
+@pytest.mark.parametrize("mode", ["physical", "snapshot"])
+def test_probes_away_from_the_limits_are_the_nominal_ones(stomach_factory, monkeypatch, mode):
+    """Away from the upper limits the probes are exactly those of the code before the limit fix (+delta per
+    DOF, then -delta on every DOF in physical mode): the same calls with the same arguments, so the
+    rollout is bitwise what it was. Commands come near the limits (C1 5.9 mm, M 49.875 mm, a probe short)."""
+    env = JacobianExploration(stomach_factory(), mode=mode)
+    env.reset(seed=3)
+    base = env.unwrapped
+    calls: list[np.ndarray] = []
+    original = base.probe
+
+    def spy(delta, contacts=False):
+        calls.append(np.array(delta, copy=True))
+        return original(delta, contacts=contacts)
+
+    monkeypatch.setattr(base, "probe", spy)
+    rng = np.random.default_rng(11)
+    near = np.array([5.9, 0.0, 0.0, 0.0, 49.8])  # +delta still fits: 5.95 <= 6, 49.925 <= 50
+    nominal = [0.05 * np.eye(5)[i] for i in range(5)] + ([-0.05 * np.ones(5)] if mode == "physical" else [])
+    for k in range(80):
+        if k < 20:
+            a = rng.uniform(-0.4, 0.4, 5).astype(np.float32)
+        else:  # then towards the limits, and hold there
+            a = np.clip((near - base.physics.actuation_mm) / base.action_gains_mm, -0.4, 0.4).astype(np.float32)
+        calls.clear()
+        env.step(a)
+        assert (base.physics.actuation_mm + 0.05 * base.action_gains_mm <= base.actuation_limits_mm[1]).all()
+        assert len(calls) == len(nominal)
+        for got, want in zip(calls, nominal, strict=True):
+            np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(env.d_actions, 0.05 * np.eye(5))
+    np.testing.assert_allclose(base.physics.actuation_mm, near, atol=1e-6)  # a probe's width below the limits
+
+
+# ---------------------------------------------------------------- trajectory length per decision
+def test_probes_add_to_the_substep_path_but_not_to_the_decision_path(stomach_factory):
+    from jedp.evaluate.metrics import path_length
+
+    env = JacobianExploration(stomach_factory(peristalsis_scale=0.0))
+    plain = stomach_factory(peristalsis_scale=0.0)
+    for act in (np.zeros(5, np.float32), np.array([0, 0, 0, 0, 0.4], np.float32)):
+        _, info = env.reset(seed=0)
+        _, plain_info = plain.reset(seed=0)
+        assert info["path_per_decision_mm"] == 0.0
+        tips = [info["tip_mm"]]
+        for _ in range(20):
+            *_, info = env.step(act)
+            *_, plain_info = plain.step(act)
+            tips.append(info["tip_mm"])
+        # One sample per decision: the tip after reset and after each step; the probes in between are not.
+        assert info["path_per_decision_mm"] == pytest.approx(path_length(np.array(tips)), rel=1e-12)
+        assert info["probe_path_mm"] > 5.0
+        assert info["path_length_mm"] > info["probe_path_mm"]
+        if not act.any():  # probes back and forth around a resting robot: TL grows, TL_decision hardly
+            assert info["path_per_decision_mm"] < 0.02 * info["probe_path_mm"]
+        else:  # the probes' share is in TL only: per decision, the wrapped and the plain robot go alike
+            assert info["path_per_decision_mm"] == pytest.approx(plain_info["path_per_decision_mm"], rel=0.02)
+            assert info["path_length_mm"] > plain_info["path_length_mm"] + 0.9 * info["probe_path_mm"]
+
+
+def test_snapshot_probes_leave_both_path_lengths_alone(stomach_factory):
+    plain = stomach_factory()
+    wrapped = JacobianExploration(stomach_factory(), mode="snapshot")
+    plain.reset(seed=5)
+    wrapped.reset(seed=5)
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        a = rng.uniform(-0.4, 0.4, 5).astype(np.float32)
+        *_, i1 = plain.step(a)
+        *_, i2 = wrapped.step(a)
+        assert i1["path_length_mm"] == i2["path_length_mm"]
+        assert i1["path_per_decision_mm"] == i2["path_per_decision_mm"] > 0

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from jedp.sim.anatomy import Anatomy
+from jedp.sim.robot import RobotConfig
 
 
 @dataclass(frozen=True)
@@ -30,6 +32,10 @@ class AnatomyEntry:
     """Waypoints (C1..C4, M in mm) of one target-generating episode (``jedp targets``)."""
     min_target_separation_mm: float = 7.0
     """Least distance between any two generated targets."""
+    targets_on_wall_mm: float | None = None
+    """If set, targets sit on the mucosa: each is generated within this distance of a wall patch's surface
+    with the anatomy moving, stored with that patch, and moves with it. None: targets fixed in space,
+    generated with the anatomy still."""
     targets_file: str | None = None
     """Target lists: a file name under ``jedp/data/targets/``, or an absolute path; None: explicit arrays only."""
     hyperparams: str | None = None
@@ -38,6 +44,13 @@ class AnatomyEntry:
     """Branch labels of the targets, in report order (empty for unbranched anatomies)."""
     tissue_young_modulus: float | None = None
     """Default wall Young's modulus (Pa), shown in the CLI's help."""
+    robot: RobotConfig | None = None
+    """The robot this anatomy is navigated with (default: ``RobotConfig`` with ``insertion_max_mm``)."""
+    env_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    """Defaults for ``EndoscopeEnv``'s keyword arguments (e.g. ``insertion_gain_mm``), overridable by the user."""
+
+    def robot_config(self) -> RobotConfig:
+        return self.robot or RobotConfig(insertion_max_mm=self.insertion_max_mm)
 
     def targets_path(self) -> Path | None:
         if self.targets_file is None:

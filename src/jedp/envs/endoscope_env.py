@@ -59,6 +59,12 @@ class EndoscopeEnv(gym.Env):
     ``- path_weight * tip path this step (mm)`` ``- contact_weight * |F_contact| (N)``
     ``+ success_bonus`` when the tip is within ``success_radius_mm`` (3 mm) of the target, which terminates.
 
+    ## Trajectory length (two samplings, both in ``info``)
+    ``path_length_mm``: the tip's path summed over every 5 ms MuJoCo substep, probes included (what TL
+    reports). ``path_per_decision_mm``: the polyline through the tip's position at reset and after each
+    ``step`` (one sample per RL decision, the sampling the paper's TL values fit); probes are not
+    decisions, so their motion only enters as the net displacement it leaves at the next decision.
+
     ## Episode
     Starts with a straight robot at zero actuation, its tip ``initial_tip_x_mm`` ahead of the entry guide,
     a target from the selected list (``options={"target_index": i}`` picks one, otherwise
@@ -85,6 +91,9 @@ class EndoscopeEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 17}
+    # Class-level defaults: an env pickled before these existed (exact training resume) still steps.
+    path_per_decision_mm: float = 0.0
+    _decision_tip_mm: np.ndarray | None = None
 
     def __init__(
         self,
@@ -154,6 +163,8 @@ class EndoscopeEnv(gym.Env):
         self._distance = 0.0
         self._last_obs = np.zeros(OBS_DIM, np.float32)
         self.probe_path_mm = 0.0
+        self.path_per_decision_mm = 0.0
+        self._decision_tip_mm = None
 
     # ------------------------------------------------------------ Gymnasium API
     @property
@@ -167,6 +178,12 @@ class EndoscopeEnv(gym.Env):
     @property
     def target_mm(self) -> np.ndarray:
         return self._target
+
+    @property
+    def actuation_limits_mm(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper limits of the commanded C1..C4 pulls and insertion depth (mm): the clip range."""
+        cfg = self.physics.robot_cfg
+        return np.zeros(ACT_DIM), np.array([cfg.cable_max_mm] * 4 + [cfg.insertion_max_mm])
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -184,6 +201,8 @@ class EndoscopeEnv(gym.Env):
         phase = float(self.np_random.uniform(0.0, self.physics.anatomy.motion_period_s))
         self.physics.reset(time_offset_s=phase)
         self.probe_path_mm = 0.0
+        self.path_per_decision_mm = 0.0
+        self._decision_tip_mm = self.physics.tip_pos_mm.copy()
         self._distance = self._distance_to_target()
         obs = self._observe()
         return obs, self._info(success=False, unstable=False, terms={})
@@ -199,6 +218,7 @@ class EndoscopeEnv(gym.Env):
             info = self._info(success=False, unstable=True, terms={})
             return self._last_obs.copy(), 0.0, False, True, info
         obs = self._observe()
+        self._sample_decision_tip()
         d = self._distance = self._distance_to_target()
         success = d <= self.success_radius_mm
         w = self.weights
@@ -240,10 +260,20 @@ class EndoscopeEnv(gym.Env):
 
     def save_state(self):
         """Snapshot of the full physics state (and the episode bookkeeping that depends on it)."""
-        return (self.physics.save_state(), self._distance, self.probe_path_mm, self._last_obs.copy(), self.target_index)
+        tip = None if self._decision_tip_mm is None else self._decision_tip_mm.copy()
+        return (
+            self.physics.save_state(),
+            self._distance,
+            self.probe_path_mm,
+            self._last_obs.copy(),
+            self.target_index,
+            self.path_per_decision_mm,
+            tip,
+        )
 
     def restore_state(self, snapshot) -> None:
-        state, self._distance, self.probe_path_mm, last, self.target_index = snapshot
+        state, self._distance, self.probe_path_mm, last, self.target_index, self.path_per_decision_mm, tip = snapshot
+        self._decision_tip_mm = None if tip is None else tip.copy()
         self._target = self.target_positions_mm[self.target_index]
         self.physics.model.site_pos[self._target_site] = self._target * 1e-3
         self.physics.restore_state(state)
@@ -266,6 +296,13 @@ class EndoscopeEnv(gym.Env):
                 f"action must be finite, got {a.tolist()} (non-finite at index {bad}; NaN/inf in the policy output?)"
             )
         return np.clip(a, -ACTION_LIMIT, ACTION_LIMIT) if clip else a
+
+    def _sample_decision_tip(self) -> None:
+        """Add the tip's displacement since the previous decision to ``path_per_decision_mm``."""
+        tip = self.physics.tip_pos_mm.copy()
+        if self._decision_tip_mm is not None:  # None only in an env unpickled from before this existed
+            self.path_per_decision_mm += float(np.linalg.norm(tip - self._decision_tip_mm))
+        self._decision_tip_mm = tip
 
     def _distance_to_target(self) -> float:
         return float(np.linalg.norm(self.physics.tip_pos_mm - self._target))
@@ -291,6 +328,7 @@ class EndoscopeEnv(gym.Env):
             "is_success": bool(success),
             "distance_mm": self._distance,
             "path_length_mm": p.tip_path_mm,
+            "path_per_decision_mm": self.path_per_decision_mm,
             "probe_path_mm": self.probe_path_mm,
             "target_index": self.target_index,
             "target_mm": self._target.copy(),
@@ -392,7 +430,8 @@ class AnatomyEnv(EndoscopeEnv):
         **kwargs: Any,
     ) -> None:
         entry = get_anatomy(anatomy_name)
-        kwargs.setdefault("robot", RobotConfig(insertion_max_mm=entry.insertion_max_mm))
+        kwargs = {**entry.env_kwargs, **kwargs}
+        kwargs.setdefault("robot", entry.robot_config())
         kwargs.setdefault("targets_file", entry.targets_path())
         anatomy = entry.make(peristalsis_scale=peristalsis_scale, tissue_young_modulus=tissue_young_modulus)
         super().__init__(anatomy, **kwargs)

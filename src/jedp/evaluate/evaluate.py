@@ -12,7 +12,7 @@ import gymnasium as gym
 import numpy as np
 
 from jedp.anatomies import anatomy_of_env
-from jedp.evaluate.metrics import per_branch, per_target, summarize
+from jedp.evaluate.metrics import DISTINCT_TIP_MM, per_branch, per_target, summarize
 from jedp.evaluate.rollout import Policy, run_sequence
 from jedp.methods import get_method
 from jedp.runs import folder
@@ -119,6 +119,7 @@ def _run_and_write(
         "incomplete_steps": result.incomplete_steps,
         "seed": seed,
         "code_version": code_version(),
+        "distinct_tip_resolution_mm": DISTINCT_TIP_MM,
         "overall": summarize(episodes),
         "per_target": {str(k): v for k, v in per_target(episodes).items()},
         "episodes": [e.to_dict() for e in episodes],
@@ -239,18 +240,22 @@ def print_report(result: dict[str, Any]) -> None:
     table = Table(
         title=f"{who} on {result['env_id']} (targetlist_{result['target_list']}, {result['steps_run']} steps)"
     )
-    for col in ("target", "episodes", "SR %", "AE mm", "NS", "TL mm", "TL probe mm"):
+    for col in ("target", "eps", "distinct", "SR %", "AE mm", "NS", "TL mm", "probe mm", "TL/dec mm"):
         table.add_column(col, justify="right")
 
     def row(name: str, m: dict) -> None:
+        # .get: a result JSON written before distinct_episodes / TL_decision existed still prints.
+        distinct = m.get("distinct_episodes")
         table.add_row(
             name,
             str(m["episodes"]),
+            "-" if distinct is None else str(distinct),
             f"{m['SR']:.1f}",
             f"{m['AE']:.2f}",
             f"{m['NS']:.1f}",
             f"{m['TL']:.1f}",
             f"{m['TL_probe']:.1f}",
+            f"{m.get('TL_decision', float('nan')):.1f}",
         )
 
     for k, m in result["per_target"].items():
@@ -258,6 +263,11 @@ def print_report(result: dict[str, Any]) -> None:
     row("overall", result["overall"])
     console = Console()
     console.print(table)
+    console.print(
+        "distinct: episodes with different trajectories (target and final tip to "
+        f"{result.get('distinct_tip_resolution_mm', DISTINCT_TIP_MM)} mm). TL: tip path summed every substep, "
+        "probes' share in probe; TL/dec: sampled once per RL decision"
+    )
     if "per_branch" in result:
         pb = dict(result["per_branch"])
         ratio = pb.pop("ratio", {})

@@ -5,11 +5,16 @@
 | SR     | success rate: fraction of episodes whose tip came within 3 mm of the target (%)    |
 | AE     | average error: mean final tip-to-target distance over all episodes (mm)            |
 | NS     | navigation steps: mean number of RL steps of the successful episodes               |
-| TL     | trajectory length: mean tip path length of the successful episodes (mm), probes    |
-|        | included; ``TL_probe`` is the probes' share                                         |
+| TL     | trajectory length: mean tip path length of the successful episodes (mm), summed over |
+|        | every 5 ms substep, probes included; ``TL_probe`` is the probes' share              |
+| TL_decision | the same, sampled once per RL decision (the tip after reset and after each step); |
+|        | probes are not decisions. The paper's TL values fit this sampling                   |
+| distinct_episodes | how many different trajectories the episodes held: unique (target, final tip |
+|        | rounded to ``DISTINCT_TIP_MM``) pairs. Deterministic episodes of one target count once |
 
 NS and TL are over successful episodes because they measure the cost of reaching a target (a failed
-episode always runs to the time limit); ``NS_all`` and ``TL_all`` over all episodes are reported too.
+episode always runs to the time limit); ``NS_all``, ``TL_all`` and ``TL_decision_all`` over all episodes
+are reported too. Sampling a path more coarsely can only shorten it, so ``TL_decision <= TL``.
 """
 
 from __future__ import annotations
@@ -18,6 +23,9 @@ from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
+
+#: Resolution (mm) at which two episodes' final tips count as the same trajectory.
+DISTINCT_TIP_MM = 0.01
 
 
 @dataclass(frozen=True)
@@ -30,6 +38,10 @@ class Episode:
     probe_path_mm: float = 0.0
     branch: str | None = None
     unstable: bool = False
+    path_per_decision_mm: float = float("nan")
+    """Tip path sampled once per RL decision (``info["path_per_decision_mm"]``); NaN where not recorded."""
+    final_tip_mm: tuple[float, float, float] | None = None
+    """The tip's absolute position at the episode's end (``info["tip_mm"]``)."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -37,6 +49,18 @@ class Episode:
 
 def _mean(values: Sequence[float]) -> float:
     return float(np.mean(values)) if len(values) else float("nan")
+
+
+def distinct_episodes(episodes: Iterable[Episode], resolution_mm: float = DISTINCT_TIP_MM) -> int:
+    """Number of different trajectories: unique (target, final tip rounded to ``resolution_mm``) pairs.
+
+    Episodes without a recorded final tip count once per target (nothing tells them apart).
+    """
+    keys = set()
+    for e in episodes:
+        tip = None if e.final_tip_mm is None else tuple(np.round(np.asarray(e.final_tip_mm) / resolution_mm).tolist())
+        keys.add((e.target_index, tip))
+    return len(keys)
 
 
 def summarize(episodes: Iterable[Episode]) -> dict[str, float]:
@@ -51,6 +75,9 @@ def summarize(episodes: Iterable[Episode]) -> dict[str, float]:
         "TL_probe": _mean([e.probe_path_mm for e in ok]),
         "NS_all": _mean([e.steps for e in eps]),
         "TL_all": _mean([e.path_mm for e in eps]),
+        "TL_decision": _mean([e.path_per_decision_mm for e in ok]),
+        "TL_decision_all": _mean([e.path_per_decision_mm for e in eps]),
+        "distinct_episodes": distinct_episodes(eps),
         "unstable": int(sum(e.unstable for e in eps)),
     }
     return out

@@ -61,6 +61,8 @@ def run_episode(
         probe_path_mm=float(info.get("probe_path_mm", 0.0)),
         branch=info.get("branch"),
         unstable=bool(info.get("sim_unstable", False)),
+        path_per_decision_mm=float(info.get("path_per_decision_mm", float("nan"))),
+        final_tip_mm=None if "tip_mm" not in info else tuple(float(x) for x in info["tip_mm"]),
     )
     return ep, steps, np.array(tips)
 

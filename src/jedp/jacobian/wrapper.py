@@ -1,8 +1,9 @@
 """``JacobianExploration``: probe the robot before every decision and append vec(J) to the observation.
 
 At every decision point (after ``reset`` and after each ``step``) the wrapper makes one small exploratory
-move per action DOF, ``dA = delta I`` (5 moves: C1..C4, M), records the observation change of each,
-estimates ``J`` with :func:`jedp.jacobian.estimator.estimate_jacobian`, and returns ``[o_t, vec(J)]``.
+move per action DOF, ``dA = delta I`` (5 moves: C1..C4, M; signs flipped at upper limits, below), records
+the observation change of each, estimates ``J`` with :func:`jedp.jacobian.estimator.estimate_jacobian`,
+and returns ``[o_t, vec(J)]``.
 
 Modes
 -----
@@ -15,13 +16,22 @@ Modes
     then sits inside the wall when contacts return (in the tight vessel this blew the simulation up).
     ``False`` always skips collisions (the paper's literal rule), ``True`` never does.
     ``dO_i`` is the change caused by probe ``i`` from where probe ``i-1`` left the robot. Afterwards one
-    return move of the same duration undoes the cumulative command (``-delta`` on every DOF), so the
-    commanded actuation is exactly what the policy set; the body itself ends where the dynamics take it.
+    return move of the same duration undoes the cumulative command (minus every probe applied), so the
+    commanded actuation is what the policy set; the body itself ends where the dynamics take it.
     Simulated time runs during probes (the anatomy keeps moving) and their tip motion counts into the
     episode's trajectory length, and apart into ``info["probe_path_mm"]``.
 ``snapshot`` (an oracle and ablation: a real robot cannot rewind time)
     Each probe starts from a saved physics state that is restored after it, and the state (time
     included) is restored at the end: the rollout is exactly the plain env's with J added.
+
+Probes at the actuator limits
+-----------------------------
+The env clips commands to the actuator range. A DOF whose ``+delta`` probe would be clipped (its command at
+or within ``delta`` of the upper limit) is probed by ``-delta`` instead, in both modes: a clipped probe
+would leave the command unchanged, its column of J would be pure drift, and the return move would pull the
+command below the limit. ``d_actions`` holds the latest probe matrix (``delta I`` with those signs
+flipped), which the estimator is given. (In a range narrower than one probe, the probe goes the roomier
+way and its column is the move the clip allows.)
 
 Features
 --------
@@ -104,7 +114,9 @@ class JacobianExploration(
         self._contact = contact_slice(layout)
         self.d_a = env.action_space.shape[0]
         self.d_f = self._feat.stop - self._feat.start
-        self.d_actions = self.delta * np.eye(self.d_a)
+        self._nominal = self.delta * np.eye(self.d_a)
+        # The probe matrix of the latest probing: the nominal one, flipped at upper limits (see the module doc).
+        self.d_actions = self._nominal
         n_j = self.d_a * self.d_f
         self.observation_space = spaces.Box(
             np.concatenate([base.low, np.full(n_j, -J_LIMIT, np.float32)]),
@@ -119,7 +131,9 @@ class JacobianExploration(
         obs, info = self.env.reset(**kwargs)
         aug, _ = self._augment(obs)
         info = dict(info)
-        info["probe_path_mm"] = self.env.unwrapped.probe_path_mm
+        base = self.env.unwrapped
+        info["probe_path_mm"] = base.probe_path_mm
+        info["path_per_decision_mm"] = base.path_per_decision_mm
         return aug, info
 
     def step(self, action):
@@ -131,6 +145,7 @@ class JacobianExploration(
         base = self.env.unwrapped
         info["probe_path_mm"] = base.probe_path_mm
         info["path_length_mm"] = base.physics.tip_path_mm
+        info["path_per_decision_mm"] = base.path_per_decision_mm  # probes are not decisions: unchanged by them
         if not ok:
             info["sim_unstable"] = True
             info["unstable_reason"] = base.physics.unstable_reason
@@ -138,10 +153,35 @@ class JacobianExploration(
         return aug, reward, terminated, truncated, info
 
     # ------------------------------------------------------------------ probes
+    def probe_actions(self) -> np.ndarray:
+        """The probe matrix (d_a x d_a, action units) for the current command: ``delta I``, with ``-delta``
+        for a DOF whose ``+delta`` would be clipped at its upper limit."""
+        base = self.env.unwrapped
+        low, high = base.actuation_limits_mm
+        cmd = base.physics.actuation_mm
+        step = self.delta * base.action_gains_mm
+        # The env's own arithmetic (command + delta * gain, then clip): blocked means exactly 'would be clipped'.
+        blocked = cmd + step > high
+        if not blocked.any():
+            return self._nominal  # the same matrix object: away from the limits nothing changes, bit for bit
+        probes = self._nominal.copy()
+        for i in np.flatnonzero(blocked):
+            down = cmd[i] - step[i]
+            if down >= low[i]:
+                probes[i, i] = -self.delta
+            else:  # range narrower than a probe: the roomier side, by what the clip lets through
+                room_up, room_down = high[i] - cmd[i], cmd[i] - low[i]
+                probes[i, i] = (room_up if room_up >= room_down else -room_down) / base.action_gains_mm[i]
+        return probes
+
     def probe_observation_changes(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
-        """Run the probes from observation ``obs``; return (dO (n x d_f), observation after, stable)."""
+        """Run the probes from observation ``obs``; return (dO (n x d_f), observation after, stable).
+
+        The probe matrix used is left in ``d_actions`` (rows of dO are its columns' effects).
+        """
         base = self.env.unwrapped
         n = self.d_a
+        self.d_actions = probes = self.probe_actions()
         d_obs = np.zeros((n, self.d_f))
         ok = True
         contacts = self.probe_contacts
@@ -152,7 +192,7 @@ class JacobianExploration(
             snap = base.save_state()
             ref = obs.astype(np.float64)
             for i in range(n):
-                o, ok = base.probe(self.d_actions[:, i], contacts=contacts)
+                o, ok = base.probe(probes[:, i], contacts=contacts)
                 d_obs[i] = self._hold_contact(o, ref)[self._feat] - ref[self._feat]
                 base.restore_state(snap)
                 if not ok:
@@ -160,13 +200,14 @@ class JacobianExploration(
             return d_obs, obs, ok
         prev = obs.astype(np.float64)
         for i in range(n):
-            o, ok = base.probe(self.d_actions[:, i], contacts=contacts)
+            o, ok = base.probe(probes[:, i], contacts=contacts)
             if not ok:
                 return d_obs, prev.astype(np.float32), False
             o = self._hold_contact(o, prev)
             d_obs[i] = o[self._feat] - prev[self._feat]
             prev = o
-        after, ok = base.probe(-self.d_actions.sum(axis=1), contacts=contacts)
+        # Minus exactly what was applied (every probe stayed in range): the policy's command, to rounding.
+        after, ok = base.probe(-probes.sum(axis=1), contacts=contacts)
         return d_obs, after, ok
 
     def _hold_contact(self, o: np.ndarray, ref: np.ndarray) -> np.ndarray:
