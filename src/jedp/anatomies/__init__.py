@@ -6,9 +6,10 @@ To add an anatomy: write a module like ``stomach.py`` (an ``Anatomy`` subclass p
 call ``jedp.envs.register_envs()``.
 """
 
-from jedp.anatomies import stomach, vessel  # noqa: F401  (each module registers itself)
+from jedp.anatomies import stomach, stomach_v1, vessel  # noqa: F401  (each module registers itself)
 from jedp.anatomies.registry import ANATOMIES, AnatomyEntry, anatomy_of_env, get_anatomy, register_anatomy
 from jedp.anatomies.stomach import Stomach, StomachConfig
+from jedp.anatomies.stomach_v1 import StomachV1, StomachV1Config
 from jedp.anatomies.vessel import Vessel, VesselConfig
 
 __all__ = [
@@ -16,6 +17,8 @@ __all__ = [
     "AnatomyEntry",
     "Stomach",
     "StomachConfig",
+    "StomachV1",
+    "StomachV1Config",
     "Vessel",
     "VesselConfig",
     "anatomy_of_env",

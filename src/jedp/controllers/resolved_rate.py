@@ -2,7 +2,9 @@
 
 ``jacobian`` re-estimates J before every step from snapshot probes (an oracle: the probes are rewound,
 so estimating costs no motion) with ridge 0 and the tip features: what the Jacobian alone buys without
-learning. ``fixed-jacobian`` estimates J once, at the start pose of each episode, and keeps it.
+learning. ``jacobian-physical`` does the same with the paper's physical-mode probes (they move the robot
+and time runs on, as on a real endoscope) and ridge 0.01: the non-oracle version. ``fixed-jacobian``
+estimates J once, at the start pose of each episode (snapshot probes), and keeps it.
 """
 
 from __future__ import annotations
@@ -16,16 +18,19 @@ from jedp.jacobian import JacobianExploration, estimate_jacobian
 
 
 class _ResolvedRate(Controller):
+    mode = "snapshot"
+    ridge = 0.0
+
     def __init__(self, env: gym.Env, gain: float = 0.8) -> None:
         super().__init__(env)
         self.gain = float(gain)
-        self.probe = JacobianExploration(env, mode="snapshot", features="tip")
+        self.probe = JacobianExploration(env, mode=self.mode, features="tip", ridge=self.ridge)
         self.jacobian: np.ndarray | None = None
 
     def estimate(self) -> np.ndarray | None:
-        """The tip Jacobian (actions x 3) from snapshot probes at the current state; None if unstable."""
+        """The tip Jacobian (actions x 3) from probes at the current state; None if unstable."""
         d_obs, _, ok = self.probe.probe_observation_changes(self.base.observation())
-        return estimate_jacobian(self.probe.d_actions, d_obs, 0.0) if ok else None
+        return estimate_jacobian(self.probe.d_actions, d_obs, self.ridge) if ok else None
 
     def step_toward_target(self, jac: np.ndarray) -> np.ndarray:
         err = self.base.target_mm - self.base.physics.tip_pos_mm
@@ -41,6 +46,14 @@ class JacobianController(_ResolvedRate):
         if jac is None:
             return np.zeros(self.env.action_space.shape, np.float32)
         return self.step_toward_target(jac)
+
+
+@register_controller("jacobian-physical")
+class PhysicalJacobianController(JacobianController):
+    """Re-estimates J every step from probes executed on the robot (the paper's physical mode)."""
+
+    mode = "physical"
+    ridge = 0.01
 
 
 @register_controller("fixed-jacobian")

@@ -14,7 +14,7 @@ from gymnasium import spaces
 
 from jedp.anatomies import get_anatomy
 from jedp.envs.layout import ACT_DIM, ACTION_LIMIT, OBS_LAYOUT
-from jedp.envs.targets import resolve_target_list
+from jedp.envs.targets import resolve_target_list, target_patches
 from jedp.sim import EndoscopePhysics, RobotConfig, SimConfig
 from jedp.sim.anatomy import Anatomy
 
@@ -139,6 +139,8 @@ class EndoscopeEnv(gym.Env):
         self.physics = EndoscopePhysics(self.robot_cfg, anatomy, sim)
         self.layout = OBS_LAYOUT
         self.target_positions_mm, self.target_branches = resolve_target_list(target_list, targets_file)
+        # A target on the mucosa moves with its wall patch: (qpos address, mm of motion per m of travel).
+        self._target_anchors = [self._patch_anchor(p) for p in target_patches(target_list, targets_file)]
         self.action_gains_mm = np.array([tendon_gain_mm] * 4 + [insertion_gain_mm])
         self.probe_substeps = max(1, int(round(probe_period_s / self.physics.sim_cfg.timestep_s)))
         self.success_radius_mm = success_radius_mm
@@ -160,6 +162,7 @@ class EndoscopeEnv(gym.Env):
         self._target_site = self.physics.model.site("target").id
         self.target_index = 0
         self._target = self.target_positions_mm[0]
+        self._anchor = self._target_anchors[0]
         self._distance = 0.0
         self._last_obs = np.zeros(OBS_DIM, np.float32)
         self.probe_path_mm = 0.0
@@ -177,7 +180,33 @@ class EndoscopeEnv(gym.Env):
 
     @property
     def target_mm(self) -> np.ndarray:
+        """Where the target is now (a target on the wall moves with its patch)."""
         return self._target
+
+    def _patch_anchor(self, joint: str | None) -> tuple[int, np.ndarray] | None:
+        if joint is None:
+            return None
+        m, d = self.physics.model, self.physics.data
+        j = m.joint(joint).id
+        axis = d.xmat[m.jnt_bodyid[j]].reshape(3, 3) @ m.jnt_axis[j]
+        return int(m.jnt_qposadr[j]), axis * 1e3
+
+    def _select_target(self, idx: int) -> None:
+        self.target_index = idx
+        self._anchor = self._target_anchors[idx]
+        self._update_target()
+
+    def _update_target(self) -> None:
+        """The target's current position: its rest position plus its patch's travel (if on the wall)."""
+        rest = self.target_positions_mm[self.target_index]
+        if self._anchor is None:
+            if self._target is not rest:
+                self._target = rest
+                self.physics.model.site_pos[self._target_site] = rest * 1e-3
+            return
+        adr, axis_mm = self._anchor
+        self._target = rest + axis_mm * self.physics.data.qpos[adr]
+        self.physics.model.site_pos[self._target_site] = self._target * 1e-3
 
     @property
     def actuation_limits_mm(self) -> tuple[np.ndarray, np.ndarray]:
@@ -195,11 +224,11 @@ class EndoscopeEnv(gym.Env):
                 raise ValueError(f"target_index must lie in [0, {n}), got {idx}")
         else:
             idx = int(self.np_random.integers(n))
-        self.target_index = idx
-        self._target = self.target_positions_mm[idx]
-        self.physics.model.site_pos[self._target_site] = self._target * 1e-3
+        self._target = None
+        self._select_target(idx)  # before the reset's mj_forward, which places the target site
         phase = float(self.np_random.uniform(0.0, self.physics.anatomy.motion_period_s))
         self.physics.reset(time_offset_s=phase)
+        self._update_target()  # a target on the wall follows its patch to the reset pose
         self.probe_path_mm = 0.0
         self.path_per_decision_mm = 0.0
         self._decision_tip_mm = self.physics.tip_pos_mm.copy()
@@ -274,9 +303,9 @@ class EndoscopeEnv(gym.Env):
     def restore_state(self, snapshot) -> None:
         state, self._distance, self.probe_path_mm, last, self.target_index, self.path_per_decision_mm, tip = snapshot
         self._decision_tip_mm = None if tip is None else tip.copy()
-        self._target = self.target_positions_mm[self.target_index]
-        self.physics.model.site_pos[self._target_site] = self._target * 1e-3
         self.physics.restore_state(state)
+        self._target = None
+        self._select_target(self.target_index)
         self._last_obs = last.copy()
 
     def observation(self) -> np.ndarray:
@@ -305,11 +334,15 @@ class EndoscopeEnv(gym.Env):
         self._decision_tip_mm = tip
 
     def _distance_to_target(self) -> float:
+        if self._anchor is not None:
+            self._update_target()
         return float(np.linalg.norm(self.physics.tip_pos_mm - self._target))
 
     def _observe(self) -> np.ndarray:
         p = self.physics
         obs = np.empty(OBS_DIM, np.float32)
+        if self._anchor is not None:
+            self._update_target()
         obs[0:3] = p.tip_pos_mm - self._target
         obs[3:6] = p.tip_vel_mm_s
         obs[6:10] = p.pulls_mm

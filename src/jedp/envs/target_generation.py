@@ -29,7 +29,9 @@ def generate_target_lists(anatomy: str, *, seed: int = TARGET_SEED, max_tries: i
     entry = get_anatomy(anatomy)
     if entry.scripted_actuation is None:
         raise ValueError(f"anatomy {anatomy!r} has no scripted actuation to generate targets with")
-    env = AnatomyEnv(anatomy, peristalsis_scale=0.0, target_list=np.zeros((1, 3)))
+    on_wall = entry.targets_on_wall_mm
+    # Targets on the mucosa are reached with the anatomy moving; fixed targets (v0) with it still.
+    env = AnatomyEnv(anatomy, peristalsis_scale=1.0 if on_wall else 0.0, target_list=np.zeros((1, 3)))
     rng = np.random.default_rng(seed)
     gains = env.action_gains_mm
     accepted: list[Target] = []
@@ -54,6 +56,16 @@ def generate_target_lists(anatomy: str, *, seed: int = TARGET_SEED, max_tries: i
         zone = next((z for z in zones if z.contains(tip)), None)
         if zone is None:
             continue
+        patch = None
+        if on_wall:
+            patch, gap_mm = nearest_patch(env.physics, tip)
+            if gap_mm > on_wall:
+                continue
+            # Stored at the patch's rest position; the env moves it with the patch.
+            tip = (
+                tip
+                - patch_axis_mm(env.physics, patch) * env.physics.data.qpos[env.physics.model.joint(patch).qposadr[0]]
+            )
         branch = env.physics.anatomy.branch_of(tip)
         if zone.branch is not None and branch != zone.branch:
             continue
@@ -64,7 +76,12 @@ def generate_target_lists(anatomy: str, *, seed: int = TARGET_SEED, max_tries: i
             continue
         counts[zone.branch] += 1
         accepted.append(
-            Target(tuple(round(float(x), 3) for x in tip), branch, tuple(round(float(x), 4) for x in waypoints[-1]))
+            Target(
+                tuple(round(float(x), 3) for x in tip),
+                branch,
+                tuple(round(float(x), 4) for x in waypoints[-1]),
+                patch,
+            )
         )
         if progress:
             print(f"  target {len(accepted):2d}: {np.round(tip, 1)} {branch or ''}")
@@ -77,6 +94,33 @@ def generate_target_lists(anatomy: str, *, seed: int = TARGET_SEED, max_tries: i
         mixed = [t for pair in zip(*by.values(), strict=True) for t in pair]
         accepted = mixed
     return {"A": accepted[:LIST_SIZE], "B": accepted[LIST_SIZE:]}
+
+
+def patch_axis_mm(physics, joint: str) -> np.ndarray:
+    """World direction (mm per m of joint travel) in which a wall patch's slide joint moves it."""
+    m = physics.model
+    j = m.joint(joint).id
+    body = m.jnt_bodyid[j]
+    return physics.data.xmat[body].reshape(3, 3) @ m.jnt_axis[j] * 1e3
+
+
+def nearest_patch(physics, point_mm: np.ndarray) -> tuple[str, float]:
+    """The wall patch (its slide joint) whose capsule surface is nearest to a point, and the gap in mm."""
+    m, d = physics.model, physics.data
+    best, best_gap = "", np.inf
+    p = np.asarray(point_mm) * 1e-3
+    for q in physics.wall_qpos:
+        j = int(np.flatnonzero(m.jnt_qposadr == q)[0])
+        body = m.jnt_bodyid[j]
+        for g in np.flatnonzero(m.geom_bodyid == body):
+            axis = d.geom_xmat[g].reshape(3, 3)[:, 2]
+            half = m.geom_size[g, 1]
+            c = d.geom_xpos[g]
+            u = float(np.clip(np.dot(p - c, axis), -half, half))
+            gap = float(np.linalg.norm(p - (c + u * axis)) - m.geom_size[g, 0]) * 1e3
+            if gap < best_gap:
+                best, best_gap = m.joint(j).name, gap
+    return best, best_gap
 
 
 def write_target_lists(anatomy: str, lists: dict[str, list[Target]], path: Path | None = None) -> Path:

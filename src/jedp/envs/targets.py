@@ -17,9 +17,12 @@ LIST_KEYS = ("A", "B")
 @dataclass(frozen=True)
 class Target:
     position_mm: tuple[float, float, float]
+    """Where the target is (mm, world frame); for a target on the wall, where it is at the wall's rest."""
     branch: str | None
     actuation_mm: tuple[float, ...]
     """Final commanded actuation (C1..C4, M in mm) of the script that reached it."""
+    patch: str | None = None
+    """The wall patch's slide joint the target sits on (it moves with the patch), or None (fixed in space)."""
 
 
 def load_target_lists(path: Path | None) -> dict[str, list[Target]]:
@@ -28,9 +31,17 @@ def load_target_lists(path: Path | None) -> dict[str, list[Target]]:
         raise FileNotFoundError(f"no target lists at {path}; run `jedp targets` or pass target_list as an array")
     raw = json.loads(Path(path).read_text())
     return {
-        key: [Target(tuple(t["position_mm"]), t["branch"], tuple(t["actuation_mm"])) for t in raw[key]]
+        key: [Target(tuple(t["position_mm"]), t["branch"], tuple(t["actuation_mm"]), t.get("patch")) for t in raw[key]]
         for key in LIST_KEYS
     }
+
+
+def target_patches(target_list: str | np.ndarray, targets_file: Path | None = None) -> list[str | None]:
+    """The wall patch each target of a list sits on (None for fixed targets and explicit arrays)."""
+    if not isinstance(target_list, str):
+        return [None] * len(np.asarray(target_list))
+    key = target_list.upper().removeprefix("TARGETLIST_")
+    return [t.patch for t in load_target_lists(targets_file)[key]]
 
 
 def resolve_target_list(

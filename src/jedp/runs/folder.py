@@ -75,7 +75,11 @@ def create_run_dir(cfg: TrainConfig, hyperparams: dict, argv: list[str] | None) 
         time.sleep(1.0)
         run_dir = Path(cfg.out) / run_name(cfg)
     run_dir.mkdir(parents=True)
-    resolved = {"train": jsonable(dataclasses.asdict(cfg)), "hyperparams": jsonable(hyperparams), "versions": versions()}
+    resolved = {
+        "train": jsonable(dataclasses.asdict(cfg)),
+        "hyperparams": jsonable(hyperparams),
+        "versions": versions(),
+    }
     write_atomic(run_dir / "command.txt", shlex.join(argv or sys.argv) + "\n")
     # config.yaml last: its presence is what marks a folder as a run (and a study as having started it).
     write_atomic(run_dir / "config.yaml", yaml.safe_dump(resolved, sort_keys=False))

@@ -107,9 +107,10 @@ class Anatomy(ABC):
 
     def add_green_zone_sites(self, spec: mujoco.MjSpec, alpha: float) -> None:
         """Translucent spheres showing the green zones (site group 3: drawn by the env's renderer only)."""
-        for zone in self.green_zones:
+        for i, zone in enumerate(self.green_zones):
+            unnamed = "green_zone" if i == 0 else f"green_zone_{i}"
             spec.worldbody.add_site(
-                name="green_zone" if zone.branch is None else f"green_zone_{zone.branch}",
+                name=unnamed if zone.branch is None else f"green_zone_{zone.branch}",
                 pos=np.asarray(zone.center_mm) * 1e-3,
                 size=[zone.radius_mm * 1e-3, 0, 0],
                 rgba=[0.1, 0.8, 0.2, alpha],
