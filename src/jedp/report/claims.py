@@ -45,10 +45,10 @@ def claims(data: StudyData, paper: dict) -> list[Claim]:
             verdict(data.diffs(t1, "AE"), -1),
         ),
         (
-            "Table I: JEDP-RL's trajectory is slightly longer (probes)",
+            "Table I: JEDP-RL's trajectory is slightly longer (TL sampled per decision, as the paper's fits)",
             pt.table1(paper, "TL", "mm", change=True),
-            f"{cell(data.metric(t1, 'jedp', 'TL'))} vs {cell(data.metric(t1, 'ppo', 'TL'))} mm",
-            verdict(data.diffs(t1, "TL"), +1),
+            f"{cell(data.metric(t1, 'jedp', 'TL_decision'))} vs {cell(data.metric(t1, 'ppo', 'TL_decision'))} mm",
+            verdict(data.diffs(t1, "TL_decision"), +1),
         ),
     ]
     for cond in data.conditions:

@@ -24,14 +24,16 @@ def _paper_row(p: dict | None) -> str:
 def metrics_table(data: StudyData, getter, paper_rows: dict, ym: float) -> list[str]:
     """Markdown rows of SR/AE/NS/TL per method for one evaluation, beside the paper's values."""
     lines = [
-        "| Policy | YM | SR [%] | AE [mm] | NS | TL [mm] (probes) | paper SR / AE / NS / TL |",
-        "|---|---|---|---|---|---|---|",
+        "| Policy | YM | SR [%] | AE [mm] | NS | TL per decision [mm] | TL per substep [mm] (probes) | "
+        "distinct episodes | paper SR / AE / NS / TL |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for m in data.methods:
-        v = {k: data.metric(getter, m, k) for k in (*METRICS, "TL_probe")}
+        v = {k: data.metric(getter, m, k) for k in (*METRICS, "TL_probe", "TL_decision", "distinct", "episodes")}
         lines.append(
             f"| {get_method(m).label} | {ym:g} | {cell(v['SR'])} | {cell(v['AE'], 2)} | {cell(v['NS'])} | "
-            f"{cell(v['TL'])} ({cell(v['TL_probe'])}) | {_paper_row(paper_rows.get(m))} |"
+            f"{cell(v['TL_decision'])} | {cell(v['TL'])} ({cell(v['TL_probe'])}) | "
+            f"{cell(v['distinct'], 0)} of {cell(v['episodes'], 0)} | {_paper_row(paper_rows.get(m))} |"
         )
     return lines
 

@@ -118,11 +118,13 @@ class StudyData:
 
     def metric(self, getter, m: str, k: str) -> list[float]:
         """Metric ``k`` of method ``m`` in the evaluation ``getter(seed_result)``, one value per seed."""
-        return [getter(s)[m][k] for s in self.seeds]
+        # Results written before a metric existed (TL_decision, distinct episodes) read as n/a.
+        key = "distinct_episodes" if k == "distinct" else k
+        return [getter(s)[m].get(key, float("nan")) for s in self.seeds]
 
     def diffs(self, getter, k: str, a: str = "jedp", b: str = "ppo") -> list[float]:
         """Method ``a`` minus method ``b`` for metric ``k``, per seed."""
-        return [getter(s)[a][k] - getter(s)[b][k] for s in self.seeds]
+        return [x - y for x, y in zip(self.metric(getter, a, k), self.metric(getter, b, k), strict=True)]
 
     def branch_sr(self, m: str, which: str, branch: str) -> list[float]:
         """SR on one vessel branch (``which``: zero_shot or finetuned), per seed."""
