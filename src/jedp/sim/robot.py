@@ -8,18 +8,64 @@ Layout (robot frame: x = entry axis, the robot points along +x when straight)::
 * Each link is a capsule of radius ``radius_mm``. Consecutive links are joined by two orthogonal bending
   hinges (about y and z) whose stiffness follows beam theory (``k = E I / l``, see ``materials``), and,
   when ``model_torsion`` is on, a torsion hinge about x (``k = G J / l``).
-* Viscous joint damping ``c = viscous_time_s * k`` models the viscoelastic material (Kelvin-Voigt): a
-  bent joint relaxes with time constant ``viscous_time_s``.
+* Damping, chosen by ``RobotConfig.damping_model`` (see "Damping models" below). The default,
+  ``"kelvin_voigt"``, is v0's viscous joint damping ``c = viscous_time_s * k`` alone.
 * Four cables C1..C4 run at ``tendon_offset_mm`` from the backbone at 0°, 90°, 180°, 270° around x
   (C1 on +y, C2 on +z, C3 on -y, C4 on -z), through one site per link of the bending section, anchored
   on the last passive link. Each cable is a pull-only position servo on its tendon length.
 * The insertion M is a slide joint of the carriage along x, driven by a position servo.
+
+Damping models
+--------------
+Small bending vibrations of the clamped chain obey ``M theta'' + C theta' + K theta = 0`` in the hinge angles of
+one bending plane, with ``K = k I`` and ``M`` the chain's mass matrix at the straight pose
+(``materials.chain_mass_matrix``). Its modes ``phi_n`` (mass-normalised: ``phi_mᵀ M phi_n = delta_mn``,
+``K phi_n = omega_n² M phi_n``) get the damping ratio ``zeta_n = phi_nᵀ C phi_n / (2 omega_n)``.
+
+* ``"kelvin_voigt"`` (default, v0 bit for bit): ``C = tau K`` with ``tau = viscous_time_s``, so
+  ``zeta_n = tau omega_n / 2`` grows with frequency. The first mode (omega_1 = 1.24 / 1.52 / 1.96 rad/s, a period
+  of 5.1 / 4.1 / 3.2 s at E = 10 / 15 / 25 kPa) gets only zeta_1 = 0.012-0.020, and the shaft swings for tens of
+  seconds after a cable command.
+* ``"modal"``: the same joint damping plus modal damping terms that lift each slow mode to ``zeta =
+  modal_damping_ratio``::
+
+      C = tau K + sum_{n : tau omega_n / 2 < zeta} d_n (M phi_n)(M phi_n)ᵀ,    d_n = 2 zeta omega_n - tau omega_n²
+
+  so that ``phi_nᵀ C phi_n = 2 omega_n max(zeta, tau omega_n / 2)`` and the modes stay uncoupled: ``zeta_n =
+  max(zeta, tau omega_n / 2)``. This is a mode-independent floor (the loss factor ``eta = 2 zeta`` that a
+  hysteretic material shows at resonance) where Kelvin-Voigt damping alone is too weak (the first mode; the
+  second too when ``zeta > tau omega_2 / 2``, i.e. 0.077 at 10 kPa), and v0's damping for the faster modes.
+  Each term is a MuJoCo fixed tendon per bending plane, of length ``sum_i (M phi_n)_i theta_i`` and damping
+  ``d_n`` (0.09-0.12 s⁻¹ for the first mode at 10-25 kPa): the physics stays one ``mujoco.rollout`` call per
+  control period, and the 2 tendons of the defaults add about 4 µs to a 55 µs ``mj_step`` (+5 % per RL step).
+  ``M`` and ``phi_n`` come from the bare chain at the straight pose (cables and contacts left out); when the
+  robot bends far or touches a wall the extra term still only dissipates (it is positive semi-definite), but
+  it is no longer exactly modal. Only bending is lifted: torsion (``model_torsion``) keeps Kelvin-Voigt alone.
+
+  Rejected: (a) mass-proportional (Rayleigh) damping ``alpha M`` needs drag on the links' absolute velocities.
+  MuJoCo's fluid model (``opt.viscosity``, an option of the whole model) acts on every body, wall patches and
+  carriage included, and made a free ``mj_step`` 2.9x dearer (154 against 54 µs); velocity actuators on link
+  sites restrict it to the robot but add 38 actuators and 44 % (78 µs). (The same fixed tendons could carry
+  ``alpha M`` exactly, as ``d_n = alpha`` on all 19 modes per plane; only the first mode needs it.)
+  (b) Kelvin-Voigt damping alone with ``tau = 2 zeta / omega_1`` gives the same zeta_1, but it multiplies the
+  damping of every other mode by 3-4 (zeta_2 ~ 0.3, zeta_3 ~ 0.85, modes >= 4 overdamped) and cuts the tip's
+  motion 20 ms after a cable step (what a Jacobian probe measures) by 15-20 %; the modal floor leaves it as in
+  v0 (``benchmarks/results/ring_down.md``).
+
+  The loss factor is assumed, not sourced: no stored reference gives one for soft silicones (Ecoflex, Dragon
+  Skin); eta ~ 0.05-0.2 at 0.1-10 Hz is the range often quoted, and the default ``zeta = 0.05`` (eta = 0.1)
+  sits in it. For comparison, the rayleighMass of 0.1 s⁻¹ in public SOFA soft-robot scenes would give
+  alpha / (2 omega_1) = 0.026-0.040 here.
+
+Measured ring-downs (``benchmarks/ring_down.py``) sit about ``omega_1 h / 2`` = 0.003-0.005 above these design
+values: the numerical damping of the ``discrete`` integrator at ``h = 5 ms``.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Literal, get_args
 
 import mujoco
 import numpy as np
@@ -34,6 +80,10 @@ ANTAGONIST = (2, 3, 0, 1)
 
 ROBOT_CONTYPE = 1
 ROBOT_CONAFFINITY = 2
+
+DampingModel = Literal["kelvin_voigt", "modal"]
+#: Assumed damping ratio of soft silicone (loss factor eta = 2 zeta = 0.1; no stored source gives one).
+SILICONE_DAMPING_RATIO = 0.05
 
 
 @dataclass(frozen=True)
@@ -54,7 +104,16 @@ class RobotConfig:
     """Add a torsion hinge per joint. Off by default: cables at symmetric offsets exert no axial
     torque, and torsion is ~1.3x stiffer than bending, so it adds cost for little effect."""
     viscous_time_s: float = 0.02
-    """Kelvin-Voigt relaxation time: joint damping = viscous_time_s * stiffness."""
+    """Kelvin-Voigt relaxation time tau (s): joint damping = viscous_time_s * stiffness, under both damping models
+    (mode n then gets zeta_n = tau omega_n / 2 from it)."""
+    damping_model: DampingModel = "kelvin_voigt"
+    """How the backbone is damped (module docstring, "Damping models"). ``"kelvin_voigt"`` (default, v0 exactly):
+    joint damping ``viscous_time_s * k`` only, zeta_1 = 0.012-0.020. ``"modal"``: plus fixed-tendon modal damping
+    ``d_n = 2 zeta omega_n - tau omega_n²`` on each bending mode with ``tau omega_n / 2 < zeta``, giving
+    ``zeta_n = max(modal_damping_ratio, tau omega_n / 2)``."""
+    modal_damping_ratio: float = SILICONE_DAMPING_RATIO
+    """Damping-ratio floor zeta of every bending mode under ``damping_model="modal"`` (ignored otherwise); the
+    default 0.05 is an assumed loss factor eta = 2 zeta = 0.1 for soft silicone."""
     density: float = 1100.0
     """Material density in kg/m^3 (silicone-like)."""
     bending_fraction: float = 0.15
@@ -100,6 +159,16 @@ class RobotConfig:
                 0.0 < self.tendon_offset_mm < self.radius_mm,
             ),
             ("viscous_time_s", "be > 0 and finite", fin(self.viscous_time_s) and self.viscous_time_s > 0),
+            (
+                "damping_model",
+                f"be one of {get_args(DampingModel)}",
+                self.damping_model in get_args(DampingModel),
+            ),
+            (
+                "modal_damping_ratio",
+                "lie in (0, 1)",
+                fin(self.modal_damping_ratio) and 0.0 < self.modal_damping_ratio < 1.0,
+            ),
             ("density", "be > 0 and finite", fin(self.density) and self.density > 0),
             ("cable_max_mm", "be > 0 and finite", fin(self.cable_max_mm) and self.cable_max_mm > 0),
             ("insertion_max_mm", "be > 0 and finite", fin(self.insertion_max_mm) and self.insertion_max_mm > 0),
@@ -134,6 +203,44 @@ class RobotConfig:
     def torsion_k(self) -> float:
         return materials.torsional_stiffness(self.young_modulus, self.poisson_ratio, self.radius_m, self.link_length_m)
 
+    @property
+    def link_mass_kg(self) -> float:
+        """Mass of one link: a solid cylinder of the link's length (the capsule's end caps would inflate it)."""
+        return self.density * math.pi * self.radius_m**2 * self.link_length_m
+
+    def bending_modes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Bending modes of the straight chain clamped at the carriage, in one plane (both planes are alike).
+
+        Returns ``(omega, phi, M)``: natural angular frequencies (rad/s, ascending), mass-normalised mode shapes
+        in the hinge angles (columns) and the chain's mass matrix (``materials.chain_mass_matrix``).
+        """
+        m = self.link_mass_kg
+        inertia = materials.capsule_transverse_inertia(m, self.radius_m, self.link_length_m)
+        mass = materials.chain_mass_matrix(self.n_links, self.link_length_m, m, inertia)
+        omega, phi = materials.chain_bending_modes(mass, self.bending_k)
+        return omega, phi, mass
+
+    def modal_damping_rates(self) -> np.ndarray:
+        """Modal damping ``d_n`` (1/s) added to each bending mode: ``2 zeta omega_n - tau omega_n²`` where positive
+        under ``damping_model="modal"``, else 0 (always 0 under ``"kelvin_voigt"``)."""
+        if self.damping_model != "modal":
+            return np.zeros(self.n_links - 1)
+        omega, _, _ = self.bending_modes()
+        return np.maximum(2.0 * self.modal_damping_ratio * omega - self.viscous_time_s * omega**2, 0.0)
+
+    def bending_damping_ratios(self) -> np.ndarray:
+        """Design damping ratio of each bending mode, ``(d_n + tau omega_n²) / (2 omega_n)`` (ascending modes)."""
+        omega, _, _ = self.bending_modes()
+        return (self.modal_damping_rates() + self.viscous_time_s * omega**2) / (2.0 * omega)
+
+    def with_target_damping(self, zeta: float = SILICONE_DAMPING_RATIO) -> RobotConfig:
+        """This config with the modal damping floor: every bending mode damped at least ``zeta`` (first mode: exactly).
+
+        The modes are computed from the config's own stiffness when the robot is built, so a later
+        ``replace(cfg, young_modulus=...)`` keeps the floor at ``zeta``.
+        """
+        return replace(self, damping_model="modal", modal_damping_ratio=zeta)
+
 
 @dataclass(frozen=True)
 class RobotNames:
@@ -148,6 +255,8 @@ class RobotNames:
     bending_joints: tuple[str, ...] = ()
     tendons: tuple[str, ...] = ()
     cable_actuators: tuple[str, ...] = ()
+    damping_tendons: tuple[str, ...] = ()
+    """Fixed tendons that carry the modal damping (empty under ``damping_model="kelvin_voigt"``)."""
 
 
 def add_robot(
@@ -179,7 +288,7 @@ def add_robot(
     ll = cfg.link_length_m
     r = cfg.radius_m
     # Explicit mass: a capsule's end caps would otherwise inflate it.
-    link_mass = cfg.density * math.pi * r**2 * ll
+    link_mass = cfg.link_mass_kg
     k_bend = cfg.bending_k
     k_tors = cfg.torsion_k
     first_bending = cfg.n_links - cfg.n_bending_links
@@ -263,7 +372,28 @@ def add_robot(
         bending_joints=tuple(joints),
         tendons=tuple(tendons),
         cable_actuators=tuple(actuators),
+        damping_tendons=_add_modal_damping(spec, cfg),
     )
+
+
+def _add_modal_damping(spec: mujoco.MjSpec, cfg: RobotConfig) -> tuple[str, ...]:
+    """Fixed tendons ``L_n = (M phi_n)ᵀ theta`` with damping ``d_n``: a damping force ``-d_n (M phi_n)(M phi_n)ᵀ
+    theta'`` on the hinges of each bending plane (module docstring). None under ``"kelvin_voigt"``."""
+    rates = cfg.modal_damping_rates()
+    if not rates.any():
+        return ()
+    _, phi, mass = cfg.bending_modes()
+    names = []
+    # Added after the cables, so the cable tendons keep their ids.
+    for n in np.flatnonzero(rates):
+        coef = mass @ phi[:, n]
+        for axis in ("y", "z"):
+            t = spec.add_tendon(name=f"damp_mode{n + 1}_{axis}")
+            for i in range(1, cfg.n_links):
+                t.wrap_joint(f"bend{axis}_{i}", float(coef[i - 1]))
+            t.damping = [float(rates[n]), 0.0, 0.0]
+            names.append(t.name)
+    return tuple(names)
 
 
 def cable_targets(rest_lengths_m: np.ndarray, pulls_mm: np.ndarray, slack_mm: float) -> np.ndarray:
