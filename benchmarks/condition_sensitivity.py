@@ -205,7 +205,8 @@ def main() -> None:
     ptp = {k: [v[0] for v in vals] for k, vals in hold.items()}
     force = {k: [v[1] for v in vals] for k, vals in hold.items()}
     ptp_diff = float(np.mean(np.array(ptp["peristalsis_x2_altered_tissue"]) - np.array(ptp["nominal"])))
-    force_change = float(np.mean(np.abs(np.array(force["tissue_half"]) / np.array(force["nominal"]) - 1.0)))
+    # Ratio of the means over the depths: a single depth's force can be near zero.
+    force_change = float(abs(np.mean(force["tissue_half"]) / np.mean(force["nominal"]) - 1.0))
 
     sr = {c: {k: ctrl[c][k]["SR"] for k in conditions} for c in CONTROLLERS}
     changed = [k for k in conditions if k != "nominal"]

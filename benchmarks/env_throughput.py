@@ -48,7 +48,7 @@ RESULTS = Path(__file__).resolve().parent / "results" / "env_throughput.md"
 ACTION_LIMIT = 0.4
 #: Cable pulled to drive into the wall, per env: C1 (+y) bends the tip into the stomach's cardia wall,
 #: C2 (+z) into the vessel trunk's upper wall.
-CONTACT_CABLE = {"JEDP/Stomach-v0": 0, "JEDP/Vessel-v0": 1}
+CONTACT_CABLE = {"JEDP/Stomach-v0": 0, "JEDP/Vessel-v0": 1, "JEDP/Stomach-v1": 0}
 
 
 @dataclass
@@ -343,7 +343,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=int, default=3000, help="RL steps per timed case")
     parser.add_argument("--out", type=Path, default=RESULTS, help="markdown report")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--envs", nargs="+", default=["JEDP/Stomach-v0", "JEDP/Vessel-v0"])
+    parser.add_argument("--envs", nargs="+", default=["JEDP/Stomach-v0", "JEDP/Vessel-v0", "JEDP/Stomach-v1"])
     parser.add_argument("--profile-steps", type=int, default=None, help="steps for cProfile (default: --steps)")
     parser.add_argument("--cpu", type=int, default=None, help="pin the process to this CPU (Linux)")
     args = parser.parse_args(argv)

@@ -57,9 +57,12 @@ class StomachV1Config:
     """Adult fasting stomach geometry, wall mechanics and peristaltic force."""
 
     tissue: TissueConfig = field(
-        default_factory=lambda: TissueConfig(patch_radius_mm=5.0, travel_mm=12.0, thickness_mm=3.0)
+        default_factory=lambda: TissueConfig(
+            patch_radius_mm=6.0, travel_mm=12.0, outward_travel_mm=4.0, thickness_mm=3.0
+        )
     )
-    """Wall tissue mechanics (patch radius 5 mm so that the robot cannot slip between patches)."""
+    """Wall tissue mechanics: patches of 6 mm radius (12 around leave gaps of ~2 mm in the body) that a
+    pushing robot moves out by at most 4 mm, so that the robot's 5 mm tip cannot poke between them."""
     entry_angle_deg: float = 25.0
     """Angle between the insertion axis (+x) and the body axis, the body turning towards +z (lesser side)."""
     body_length_mm: float = 70.0
@@ -80,7 +83,7 @@ class StomachV1Config:
     """Arc length over which the lumen widens from the cardia to the body."""
     ring_spacing_mm: float = 14.0
     """Distance between wall rings along the centreline."""
-    n_around: int = 10
+    n_around: int = 12
     """Patches per ring."""
     peristalsis_pressure_pa: float = 3000.0
     """Pressure amplitude of the peristaltic contraction (before ``peristalsis_scale``)."""
@@ -224,8 +227,10 @@ def make_stomach_v1(peristalsis_scale: float = 1.0, tissue_young_modulus: float 
 
 
 #: The robot of v1: longer, so that it reaches the antrum along the greater curvature. The bending section
-#: is 3 of 24 links (12.5 %), so the passive shaft is 87.5 % (the paper: over 85 %).
-ROBOT_V1 = RobotConfig(n_links=24, length_mm=264.0, insertion_max_mm=230.0)
+#: is 3 of 24 links (12.5 %), so the passive shaft is 87.5 % (the paper: over 85 %). Its bending modes are
+#: damped at least 5 % (loss factor 0.1, assumed for soft silicone; ``RobotConfig.damping_model``): v0's
+#: stiffness-proportional damping alone leaves the first mode at about 2 %.
+ROBOT_V1 = RobotConfig(n_links=24, length_mm=264.0, insertion_max_mm=230.0).with_target_damping(0.05)
 
 
 def scripted_actuation(rng: np.random.Generator) -> list[np.ndarray]:
@@ -246,8 +251,8 @@ ENTRY = register_anatomy(
         name="stomach_v1",
         env_id="JEDP/Stomach-v1",
         make=make_stomach_v1,
-        # 150 decisions of 60 ms (9 s): at 2 mm of insertion per decision the deepest target (~225 mm of
-        # insertion) takes ~115 decisions, leaving room to steer.
+        # 150 decisions of 60 ms (9 s): at 2 mm of insertion per decision the deepest target (~200 mm of
+        # insertion) takes ~100 decisions, leaving room to steer.
         max_episode_steps=150,
         insertion_max_mm=ROBOT_V1.insertion_max_mm,
         robot=ROBOT_V1,

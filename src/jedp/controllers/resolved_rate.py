@@ -3,7 +3,7 @@
 ``jacobian`` re-estimates J before every step from snapshot probes (an oracle: the probes are rewound,
 so estimating costs no motion) with ridge 0 and the tip features: what the Jacobian alone buys without
 learning. ``jacobian-physical`` does the same with the paper's physical-mode probes (they move the robot
-and time runs on, as on a real endoscope) and ridge 0.01: the non-oracle version. ``fixed-jacobian``
+and time runs on, as on a real endoscope): the non-oracle version. ``fixed-jacobian``
 estimates J once, at the start pose of each episode (snapshot probes), and keeps it.
 """
 
@@ -53,7 +53,7 @@ class PhysicalJacobianController(JacobianController):
     """Re-estimates J every step from probes executed on the robot (the paper's physical mode)."""
 
     mode = "physical"
-    ridge = 0.01
+    ridge = 0.0
 
 
 @register_controller("fixed-jacobian")

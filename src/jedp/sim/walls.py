@@ -37,7 +37,11 @@ class TissueConfig:
     damping_ratio: float = 1.0
     """Damping ratio of each patch's spring-damper (1 = critical)."""
     travel_mm: float = 15.0
-    """Largest radial travel of a patch either way (joint limit)."""
+    """Largest radial travel of a patch inward (joint limit), and outward unless ``outward_travel_mm`` is set."""
+    outward_travel_mm: float | None = None
+    """Largest outward travel (joint limit): the organs around the stomach stop a wall pushed out. A
+    limit below ~5 mm also keeps the gaps between neighbouring patches narrower than the robot. None:
+    ``travel_mm`` (v0)."""
     patch_radius_mm: float = 4.0
     """Radius of the capsule patches."""
     friction: float = 0.1
@@ -48,6 +52,12 @@ class TissueConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"TissueConfig.{name} must be a positive finite number, got {value!r}")
+        if self.outward_travel_mm is not None and not (
+            math.isfinite(self.outward_travel_mm) and self.outward_travel_mm > 0
+        ):
+            raise ValueError(
+                f"TissueConfig.outward_travel_mm must be positive and finite, got {self.outward_travel_mm!r}"
+            )
         if self.damping_ratio < 0:
             raise ValueError(f"TissueConfig.damping_ratio must be >= 0, got {self.damping_ratio!r}")
 
@@ -119,7 +129,7 @@ def add_ring_patches(
             axis=-radial,
             stiffness=[k, 0.0, 0.0],
             damping=[c, 0.0, 0.0],
-            range=[-tissue.travel_mm * 1e-3, tissue.travel_mm * 1e-3],
+            range=[-(tissue.outward_travel_mm or tissue.travel_mm) * 1e-3, tissue.travel_mm * 1e-3],
             limited=mujoco.mjtLimited.mjLIMITED_TRUE,
         )
         body.add_geom(
