@@ -80,13 +80,20 @@ def tip_jacobian(base, delta: float = 0.05) -> np.ndarray:
 
 
 def run_controller(env_id: str, kwargs: dict, controller: str, episodes: list[tuple[int, int]]) -> dict:
-    env = gym.make(env_id, target_list="B", **kwargs)
+    """Episodes of a registered controller, or of a trained run when ``controller`` is a run folder."""
+    if Path(controller).is_dir():
+        from jedp.evaluate.evaluate import TrainedPolicy, make_eval_env
+
+        env, _ = make_eval_env(controller, env_id, target_list="B", **kwargs)
+        policy = TrainedPolicy(controller)
+    else:
+        env = gym.make(env_id, target_list="B", **kwargs)
+        policy = make_controller(controller, env)
     base = env.unwrapped
-    policy = make_controller(controller, env)
     out = []
     for seed, target in episodes:
         obs, info = env.reset(seed=seed, options={"target_index": target})
-        policy.reset()
+        getattr(policy, "reset", lambda: None)()
         actions, contact_steps, steps = [], 0, 0
         while True:
             a = policy(obs)
@@ -104,11 +111,16 @@ def run_controller(env_id: str, kwargs: dict, controller: str, episodes: list[tu
                 "error_mm": float(info["distance_mm"]),
                 "steps": steps,
                 "passive_contact_share": contact_steps / steps,
+                "unstable": bool(info.get("sim_unstable", False)),
                 "actions": actions,
             }
         )
     env.close()
-    return {"episodes": out, "SR": 100.0 * np.mean([e["success"] for e in out])}
+    return {
+        "episodes": out,
+        "SR": 100.0 * np.mean([e["success"] for e in out]),
+        "unstable": int(sum(e["unstable"] for e in out)),
+    }
 
 
 def replay(env_id: str, kwargs: dict, episode: dict, jacobian_every: int = 0) -> dict:
@@ -157,6 +169,11 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=2, help="episodes per target (2 x 10 targets = 20)")
     p.add_argument("--jacobian-every", type=int, default=6, help="RL steps between Jacobian samples")
     p.add_argument("--out", default=str(RESULTS / "condition_sensitivity.md"))
+    p.add_argument(
+        "--run",
+        default=None,
+        help="a trained run folder to evaluate beside the controllers (the solvability witness)",
+    )
     args = p.parse_args()
     t0 = time.time()
     env_id = args.env
@@ -166,6 +183,9 @@ def main() -> None:
 
     # 5. Controllers in every condition (and the actions of successful nominal episodes).
     ctrl = {c: {k: run_controller(env_id, kw, c, episodes) for k, kw in conditions.items()} for c in CONTROLLERS}
+    trained = {}
+    if args.run:
+        trained = {k: run_controller(env_id, kw, args.run, episodes) for k, kw in conditions.items()}
     print(f"controllers done ({time.time() - t0:.0f} s)", flush=True)
     nominal_ok = [e for c in CONTROLLERS for e in ctrl[c]["nominal"]["episodes"] if e["success"]]
 
@@ -209,6 +229,10 @@ def main() -> None:
     force_change = float(abs(np.mean(force["tissue_half"]) / np.mean(force["nominal"]) - 1.0))
 
     sr = {c: {k: ctrl[c][k]["SR"] for k in conditions} for c in CONTROLLERS}
+    unstable = {c: {k: ctrl[c][k]["unstable"] for k in conditions} for c in CONTROLLERS}
+    if trained:
+        sr["trained run"] = {k: v["SR"] for k, v in trained.items()}
+        unstable["trained run"] = {k: v["unstable"] for k, v in trained.items()}
     changed = [k for k in conditions if k != "nominal"]
     checks = {
         "passive link in contact >= 50 % of steps (successful nominal episodes)": contact_share >= 0.5,
@@ -220,7 +244,9 @@ def main() -> None:
         ),
         "fixed-Jacobian SR < 90 % in >= 2 of 3 changed conditions": sum(sr["fixed-jacobian"][k] < 90 for k in changed)
         >= 2,
-        "a non-oracle controller reaches >= 80 % nominal SR": any(sr[c]["nominal"] >= 80 for c in NON_ORACLE),
+        "a non-oracle controller or the trained run reaches >= 80 % nominal SR": any(
+            sr[c]["nominal"] >= 80 for c in (*NON_ORACLE, *(["trained run"] if trained else []))
+        ),
     }
     wall = time.time() - t0
     lines = [
@@ -229,7 +255,8 @@ def main() -> None:
         f"`python benchmarks/condition_sensitivity.py {' '.join(sys.argv[1:])}`".replace(" `", "`"),
         f"on {platform.platform()}, {platform.processor() or 'cpu'}, Python {platform.python_version()}, "
         f"MuJoCo {mujoco.__version__}, jedp {jedp.__version__}; {datetime.now(UTC):%Y-%m-%d %H:%M} UTC; "
-        f"{wall / 60:.1f} min. {len(episodes)} episodes per condition (targetlist_B x {args.seeds} seeds, the "
+        f"{wall / 60:.1f} min. {'Trained run: ' + args.run + '. ' if args.run else ''}"
+        f"{len(episodes)} episodes per condition (targetlist_B x {args.seeds} seeds, the "
         "same seeds and wave phases in every condition).",
         "",
         "## Acceptance",
@@ -249,11 +276,7 @@ def main() -> None:
             f"| open loop: replayed nominal successes that miss, {k} | {v:.0f} % | {'yes' if v >= 30 else 'no'} |"
             for k, v in replay_miss.items()
         ],
-        *[
-            f"| SR of `{c}`, {k} | {v:.0f} % | |"
-            for c in CONTROLLERS
-            for k, v in sr[c].items()
-        ],
+        *[f"| SR of `{c}`, {k} | {v:.0f} % ({unstable[c][k]} unstable) | |" for c in sr for k, v in sr[c].items()],
         "",
         "| criterion | met |",
         "|---|---|",
@@ -282,6 +305,7 @@ def main() -> None:
         "contact_force_n": force,
         "replay_miss_pct": replay_miss,
         "sr": sr,
+        "unstable_episodes": unstable,
         "wall_s": wall,
     }
     out.with_suffix(".json").write_text(json.dumps(summary, indent=1, default=float))

@@ -97,3 +97,22 @@ def test_the_resolved_rate_controller_reaches_the_targets_but_one_fixed_jacobian
 
     assert success_rate("jacobian") >= 0.8  # every target is reachable within the horizon
     assert success_rate("fixed-jacobian") < 0.9  # one Jacobian for the whole path is not enough
+
+
+def test_the_robot_stays_inside_the_stomach_against_a_soft_moving_wall():
+    """Pushed 190 mm in against half-stiff tissue under doubled peristalsis, the tip never gets between patches."""
+    env = gym.make(V1, target_list="B", peristalsis_scale=2.0, tissue_young_modulus=1500.0)
+    base = env.unwrapped
+    env.reset(seed=7, options={"target_index": 0})
+    anatomy = base.physics.anatomy
+    arc = np.linspace(0.0, anatomy.cfg.length_mm, 400)
+    centre = np.array([anatomy.centerline(s)[0] * 1e3 for s in arc])
+    limit = anatomy.cfg.tissue.outward_travel_mm + 2.0  # the wall's outward travel, plus contact give
+    while base.physics.insertion_mm < 190.0:
+        base.step(np.array([0, 0, 0, 0, 0.4], np.float32))
+    for _ in range(70):
+        base.step(np.zeros(5, np.float32))
+        tip = base.physics.tip_pos_mm
+        i = int(np.argmin(np.linalg.norm(centre - tip, axis=1)))
+        assert np.linalg.norm(centre[i] - tip) <= anatomy.radius_mm(arc[i]) + limit
+    env.close()
