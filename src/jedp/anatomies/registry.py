@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -88,3 +88,28 @@ def anatomy_of_env(env_id: str) -> AnatomyEntry:
         if entry.env_id == env_id:
             return entry
     raise ValueError(f"no anatomy is registered as {env_id!r}; registered: {[e.env_id for e in ANATOMIES.values()]}")
+
+
+def knob_factory(anatomy_cls: type[Anatomy], config_cls: type) -> Callable[..., Anatomy]:
+    """``AnatomyEntry.make`` for an anatomy built from a config with ``peristalsis_scale`` and ``tissue``."""
+
+    def make(peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None) -> Anatomy:
+        cfg = config_cls(peristalsis_scale=peristalsis_scale)
+        if tissue_young_modulus is not None:
+            cfg = replace(cfg, tissue=replace(cfg.tissue, young_modulus=tissue_young_modulus))
+        return anatomy_cls(cfg)
+
+    make.__name__ = f"make_{anatomy_cls.name}"
+    return make
+
+
+def random_bend_pulls(rng: np.random.Generator, low_mm: float, high_mm: float) -> np.ndarray:
+    """Cable pulls (C1..C4, mm) bending in a random direction: the pull split between two neighbouring cables."""
+    pulls = np.zeros(4)
+    ang = rng.uniform(0, 2 * np.pi)
+    mag = rng.uniform(low_mm, high_mm)
+    k = int(ang // (np.pi / 2)) % 4
+    frac = (ang % (np.pi / 2)) / (np.pi / 2)
+    pulls[k] = mag * (1 - frac)
+    pulls[(k + 1) % 4] = mag * frac
+    return pulls

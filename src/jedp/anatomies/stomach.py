@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from jedp.anatomies.registry import AnatomyEntry, register_anatomy
+from jedp.anatomies.registry import AnatomyEntry, knob_factory, random_bend_pulls, register_anatomy
 from jedp.sim.anatomy import Anatomy, GreenZone
 from jedp.sim.walls import TissueConfig, add_guide_tube, add_ring_patches
 
@@ -133,22 +133,12 @@ class Stomach(Anatomy):
         return (GreenZone(center_mm=(55.0, 0.0, -6.0), radius_mm=18.0),)
 
 
-def make_stomach(peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None) -> Stomach:
-    cfg = StomachConfig(peristalsis_scale=peristalsis_scale)
-    if tissue_young_modulus is not None:
-        cfg = replace(cfg, tissue=replace(cfg.tissue, young_modulus=tissue_young_modulus))
-    return Stomach(cfg)
+make_stomach = knob_factory(Stomach, StomachConfig)
 
 
 def scripted_actuation(rng: np.random.Generator) -> list[np.ndarray]:
-    """One waypoint: bend in a random direction (the pull split between two neighbouring cables), insert."""
-    pulls = np.zeros(4)
-    ang = rng.uniform(0, 2 * np.pi)
-    mag = rng.uniform(0.5, 5.5)
-    k = int(ang // (np.pi / 2)) % 4
-    frac = (ang % (np.pi / 2)) / (np.pi / 2)
-    pulls[k] = mag * (1 - frac)
-    pulls[(k + 1) % 4] = mag * frac
+    """One waypoint: bend in a random direction, insert."""
+    pulls = random_bend_pulls(rng, 0.5, 5.5)
     depth = rng.uniform(0.0, 40.0)
     return [np.concatenate([pulls, [depth]])]
 

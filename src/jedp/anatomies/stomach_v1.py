@@ -41,12 +41,12 @@ episode of 9 s sees two cycles of disturbance rather than a slow drift.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from jedp.anatomies.registry import AnatomyEntry, register_anatomy
+from jedp.anatomies.registry import AnatomyEntry, knob_factory, random_bend_pulls, register_anatomy
 from jedp.sim.anatomy import Anatomy, GreenZone
 from jedp.sim.robot import RobotConfig
 from jedp.sim.walls import TissueConfig, add_guide_tube, add_ring_patches
@@ -219,11 +219,7 @@ class StomachV1(Anatomy):
         return tuple(zones)
 
 
-def make_stomach_v1(peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None) -> StomachV1:
-    cfg = StomachV1Config(peristalsis_scale=peristalsis_scale)
-    if tissue_young_modulus is not None:
-        cfg = replace(cfg, tissue=replace(cfg.tissue, young_modulus=tissue_young_modulus))
-    return StomachV1(cfg)
+make_stomach_v1 = knob_factory(StomachV1, StomachV1Config)
 
 
 #: The robot of v1: longer, so that it reaches the antrum along the greater curvature. The bending section
@@ -236,13 +232,7 @@ ROBOT_V1 = RobotConfig(n_links=24, length_mm=264.0, insertion_max_mm=230.0).with
 def scripted_actuation(rng: np.random.Generator) -> list[np.ndarray]:
     """Insert straight along the greater curvature, then bend in a random direction while inserting on."""
     depth = rng.uniform(100.0, 200.0)
-    pulls = np.zeros(4)
-    ang = rng.uniform(0, 2 * np.pi)
-    mag = rng.uniform(1.0, 5.5)
-    k = int(ang // (np.pi / 2)) % 4
-    frac = (ang % (np.pi / 2)) / (np.pi / 2)
-    pulls[k] = mag * (1 - frac)
-    pulls[(k + 1) % 4] = mag * frac
+    pulls = random_bend_pulls(rng, 1.0, 5.5)
     return [np.array([0.0, 0.0, 0.0, 0.0, depth - 25.0]), np.concatenate([pulls, [depth]])]
 
 

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 
-from jedp.anatomies.registry import AnatomyEntry, register_anatomy
+from jedp.anatomies.registry import AnatomyEntry, knob_factory, register_anatomy
 from jedp.sim.anatomy import Anatomy, GreenZone
 from jedp.sim.walls import TissueConfig, add_guide_tube, add_ring_patches
 
@@ -188,11 +188,7 @@ class Vessel(Anatomy):
         return "upper" if p_mm[2] >= 0 else "lower"
 
 
-def make_vessel(peristalsis_scale: float = 1.0, tissue_young_modulus: float | None = None) -> Vessel:
-    cfg = VesselConfig(peristalsis_scale=peristalsis_scale)
-    if tissue_young_modulus is not None:
-        cfg = replace(cfg, tissue=replace(cfg.tissue, young_modulus=tissue_young_modulus))
-    return Vessel(cfg)
+make_vessel = knob_factory(Vessel, VesselConfig)
 
 
 def scripted_actuation(rng: np.random.Generator) -> list[np.ndarray]:

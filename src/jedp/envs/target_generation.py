@@ -123,6 +123,14 @@ def nearest_patch(physics, point_mm: np.ndarray) -> tuple[str, float]:
     return best, best_gap
 
 
+def _record(target: Target) -> dict:
+    """A target as stored: fixed targets (no patch) keep v0's format."""
+    record = asdict(target)
+    if record["patch"] is None:
+        del record["patch"]
+    return record
+
+
 def write_target_lists(anatomy: str, lists: dict[str, list[Target]], path: Path | None = None) -> Path:
     path = path or get_anatomy(anatomy).targets_path()
     payload = {
@@ -130,7 +138,7 @@ def write_target_lists(anatomy: str, lists: dict[str, list[Target]], path: Path 
         "seed": TARGET_SEED,
         "generator": "jedp targets (jedp.envs.target_generation.generate_target_lists)",
         "units": "mm, world frame (origin at the end of the entry guide)",
-        **{key: [asdict(t) for t in lists[key]] for key in LIST_KEYS},
+        **{key: [_record(t) for t in lists[key]] for key in LIST_KEYS},
     }
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(payload, indent=1) + "\n")
