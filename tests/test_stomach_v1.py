@@ -107,7 +107,9 @@ def test_the_robot_stays_inside_the_stomach_against_a_soft_moving_wall():
     anatomy = base.physics.anatomy
     arc = np.linspace(0.0, anatomy.cfg.length_mm, 400)
     centre = np.array([anatomy.centerline(s)[0] * 1e3 for s in arc])
-    limit = anatomy.cfg.tissue.outward_travel_mm + 2.0  # the wall's outward travel, plus contact give
+    # To get out, the tip would have to pass the patches' axes, pushed out as far as they go; it may nestle
+    # in the groove between two pushed-out patches, short of that.
+    limit = anatomy.cfg.tissue.outward_travel_mm + anatomy.cfg.tissue.patch_radius_mm
     while base.physics.insertion_mm < 190.0:
         base.step(np.array([0, 0, 0, 0, 0.4], np.float32))
     for _ in range(70):
