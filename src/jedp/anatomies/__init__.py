@@ -6,11 +6,12 @@ To add an anatomy: write a module like ``stomach.py`` (an ``Anatomy`` subclass p
 call ``jedp.envs.register_envs()``.
 """
 
-from jedp.anatomies import stomach, stomach_v1, vessel  # noqa: F401  (each module registers itself)
+from jedp.anatomies import stomach, stomach_v1, vessel, vessel_v1  # noqa: F401  (each module registers itself)
 from jedp.anatomies.registry import ANATOMIES, AnatomyEntry, anatomy_of_env, get_anatomy, register_anatomy
 from jedp.anatomies.stomach import Stomach, StomachConfig
 from jedp.anatomies.stomach_v1 import StomachV1, StomachV1Config
 from jedp.anatomies.vessel import Vessel, VesselConfig
+from jedp.anatomies.vessel_v1 import VesselV1, VesselV1Config
 
 __all__ = [
     "ANATOMIES",
@@ -21,6 +22,8 @@ __all__ = [
     "StomachV1Config",
     "Vessel",
     "VesselConfig",
+    "VesselV1",
+    "VesselV1Config",
     "anatomy_of_env",
     "get_anatomy",
     "register_anatomy",
