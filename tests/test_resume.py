@@ -136,6 +136,7 @@ def test_sigterm_checkpoints_after_the_update_and_exits_cleanly(tmp_path):
     # Taken between rollouts: a whole number of rollouts (n_steps 512 x 1 env), none of them lost.
     assert meta["num_timesteps"] > 0 and meta["num_timesteps"] % 512 == 0 and meta["exact"]
     assert max(r["step"] for r in read_episodes(run / "episodes.csv")) <= meta["num_timesteps"]
+    assert f"checkpoint saved at step {meta['num_timesteps']} " in last
 
 
 def test_finetune_killed_before_its_first_checkpoint_starts_again(tmp_path):

@@ -173,6 +173,11 @@ class Checkpoint(BaseCallback):
         self._last = self.num_timesteps
         self._last_t = time.monotonic()
 
+    @property
+    def last_step(self) -> int:
+        """Env steps of the newest checkpoint (or of this session's start, before its first one)."""
+        return int(self._last)
+
     def _stop_requested(self) -> bool:
         return self.stop is not None and self.stop.signum is not None
 

@@ -248,7 +248,7 @@ def train(
             )
         if checkpoint.stopped:
             venv.close()
-            raise TrainingInterrupted(run_dir, int(checkpoint.num_timesteps), stop.signum)
+            raise TrainingInterrupted(run_dir, checkpoint.last_step, stop.signum)
     wall = time.time() - t0
     _finish(model, run_dir, cfg, ep_log, wall, steps0)
     venv.close()
