@@ -195,6 +195,15 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows defaults, except the None/False of options that only matter when given."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False:
+            return action.help
+        return super()._get_help_string(action)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from jedp import __version__
     from jedp.anatomies import ANATOMIES
@@ -202,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     from jedp.jacobian.estimator import DEFAULT_DELTA, DEFAULT_RIDGE
     from jedp.methods import METHODS
 
-    fmt = argparse.ArgumentDefaultsHelpFormatter
+    fmt = _DefaultsFormatter
     p = argparse.ArgumentParser(
         prog="jedp", description="JEDP-RL for deformable endoscopes (MuJoCo + SB3)", formatter_class=fmt
     )
