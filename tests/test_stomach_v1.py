@@ -12,6 +12,7 @@ from jedp.anatomies.stomach_v1 import StomachV1, StomachV1Config, make_stomach_v
 from jedp.controllers import make_controller
 from jedp.envs.target_generation import nearest_patch
 from jedp.envs.targets import load_target_lists
+from jedp.evaluate.rollout import run_episode
 
 V1 = "JEDP/Stomach-v1"
 
@@ -84,16 +85,7 @@ def test_peristalsis_is_a_force_so_a_softer_wall_moves_more():
 def test_the_resolved_rate_controller_reaches_the_targets_but_one_fixed_jacobian_does_not(env):
     def success_rate(name: str) -> float:
         policy = make_controller(name, env)
-        hits = 0
-        for i in range(10):
-            obs, _ = env.reset(seed=1000, options={"target_index": i})
-            policy.reset()
-            while True:
-                obs, _, term, trunc, info = env.step(policy(obs))
-                if term or trunc:
-                    break
-            hits += info["is_success"]
-        return hits / 10
+        return sum(run_episode(env, policy, target_index=i, seed=1000)[0].success for i in range(10)) / 10
 
     assert success_rate("jacobian") >= 0.8  # every target is reachable within the horizon
     assert success_rate("fixed-jacobian") < 0.9  # one Jacobian for the whole path is not enough

@@ -15,6 +15,7 @@ from jedp.anatomies.vessel_v1 import SCALE, VesselV1, VesselV1Config, make_vesse
 from jedp.controllers import make_controller
 from jedp.envs.target_generation import nearest_patch
 from jedp.envs.targets import load_target_lists
+from jedp.evaluate.rollout import run_episode
 
 V1 = "JEDP/Vessel-v1"
 #: Passive-link contact with the vessel's wall during straight insertion: measured 12 of 80 steps (8-12 over
@@ -165,11 +166,6 @@ def test_the_resolved_rate_controller_reaches_both_iliacs(env):
     policy = make_controller("jacobian", env)
     hits = {"upper": 0, "lower": 0}
     for i in range(10):
-        obs, _ = env.reset(seed=1000, options={"target_index": i})
-        policy.reset()
-        while True:
-            obs, _, term, trunc, info = env.step(policy(obs))
-            if term or trunc:
-                break
-        hits[info["branch"]] += info["is_success"]
+        episode = run_episode(env, policy, target_index=i, seed=1000)[0]
+        hits[episode.branch] += episode.success
     assert sum(hits.values()) >= JACOBIAN_HITS and min(hits.values()) >= 1, hits

@@ -227,6 +227,9 @@ make_stomach_v1 = knob_factory(StomachV1, StomachV1Config)
 #: damped at least 5 % (loss factor 0.1, assumed for soft silicone; ``RobotConfig.damping_model``): v0's
 #: stiffness-proportional damping alone leaves the first mode at about 2 %.
 ROBOT_V1 = RobotConfig(n_links=24, length_mm=264.0, insertion_max_mm=230.0).with_target_damping(0.05)
+#: Env defaults of the v1 anatomies: 5 mm per unit, so at the action limit 0.4 the drive advances 2 mm per
+#: decision (33 mm/s, under its 40).
+ENV_KWARGS_V1 = {"insertion_gain_mm": 5.0}
 
 
 def scripted_actuation(rng: np.random.Generator) -> list[np.ndarray]:
@@ -246,8 +249,7 @@ ENTRY = register_anatomy(
         max_episode_steps=150,
         insertion_max_mm=ROBOT_V1.insertion_max_mm,
         robot=ROBOT_V1,
-        # 5 mm per unit: at the action limit 0.4 the drive advances 2 mm per decision (33 mm/s, under its 40).
-        env_kwargs={"insertion_gain_mm": 5.0},
+        env_kwargs=ENV_KWARGS_V1,
         scripted_actuation=scripted_actuation,
         min_target_separation_mm=7.0,
         targets_on_wall_mm=2.0,

@@ -76,7 +76,7 @@ import mujoco
 import numpy as np
 
 from jedp.anatomies.registry import AnatomyEntry, knob_factory, register_anatomy
-from jedp.anatomies.stomach_v1 import ROBOT_V1
+from jedp.anatomies.stomach_v1 import ENV_KWARGS_V1, ROBOT_V1
 from jedp.sim.anatomy import Anatomy, GreenZone
 from jedp.sim.walls import WALL_CONAFFINITY, WALL_CONTYPE, TissueConfig, add_guide_tube, add_ring_patches
 
@@ -531,8 +531,7 @@ ENTRY = register_anatomy(
         max_episode_steps=150,
         insertion_max_mm=ROBOT_V1.insertion_max_mm,
         robot=ROBOT_V1,
-        # 5 mm per unit, as Stomach-v1: at the action limit 0.4 the drive advances 2 mm per decision.
-        env_kwargs={"insertion_gain_mm": 5.0},
+        env_kwargs=ENV_KWARGS_V1,
         scripted_actuation=scripted_actuation,
         min_target_separation_mm=5.0,
         targets_on_wall_mm=2.0,
