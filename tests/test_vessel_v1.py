@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import gymnasium as gym
 import mujoco
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 
 from jedp.anatomies import get_anatomy
-from jedp.anatomies.stomach_v1 import ROBOT_V1
+from jedp.anatomies.stomach_v1 import ENV_KWARGS_V1, ROBOT_V1, SIM_V1
 from jedp.anatomies.vessel_v1 import SCALE, VesselV1, VesselV1Config, make_vessel_v1
 from jedp.controllers import make_controller
 from jedp.envs.target_generation import nearest_patch
@@ -43,8 +44,12 @@ def _wall_geoms(model: mujoco.MjModel) -> set[int]:
 def test_registered_with_the_stomach_v1_robot_and_a_geometry_scaled_to_it():
     entry, stomach = get_anatomy("vessel_v1"), get_anatomy("stomach_v1")
     assert entry.env_id == V1 and entry.branches == ("upper", "lower")
-    assert entry.robot_config() == stomach.robot_config() == ROBOT_V1
-    assert dict(entry.env_kwargs) == dict(stomach.env_kwargs) == {"insertion_gain_mm": 5.0}
+    # The same robot (the fine-tune needs it); only the drive's stroke stops before the iliacs' open ends.
+    assert stomach.robot_config() == ROBOT_V1
+    assert replace(entry.robot_config(), insertion_max_mm=ROBOT_V1.insertion_max_mm) == ROBOT_V1
+    assert entry.robot_config().insertion_max_mm == 160.0
+    assert dict(entry.env_kwargs) == ENV_KWARGS_V1 == {"insertion_gain_mm": 5.0}
+    assert dict(stomach.env_kwargs) == {**ENV_KWARGS_V1, "sim": SIM_V1} and SIM_V1.solver == "pgs"
     assert entry.max_episode_steps == 150 and entry.targets_on_wall_mm == 2.0
     assert entry.hyperparams_key == "JEDP/Vessel-v0"
     c = VesselV1Config()

@@ -48,6 +48,7 @@ import numpy as np
 
 from jedp.anatomies.registry import AnatomyEntry, knob_factory, random_bend_pulls, register_anatomy
 from jedp.sim.anatomy import Anatomy, GreenZone
+from jedp.sim.physics import SimConfig
 from jedp.sim.robot import RobotConfig
 from jedp.sim.walls import TissueConfig, add_guide_tube, add_ring_patches
 
@@ -227,6 +228,11 @@ make_stomach_v1 = knob_factory(StomachV1, StomachV1Config)
 #: damped at least 5 % (loss factor 0.1, assumed for soft silicone; ``RobotConfig.damping_model``): v0's
 #: stiffness-proportional damping alone leaves the first mode at about 2 %.
 ROBOT_V1 = RobotConfig(n_links=24, length_mm=264.0, insertion_max_mm=230.0).with_target_damping(0.05)
+#: Time stepping of Stomach-v1: in contact most of the time, where Newton's constraint solve is most of a
+#: step, PGS with an elliptic friction cone is ~1.7x faster and as close to a 1 ms converged reference as
+#: Newton at 5 ms (``benchmarks/results/solver_accuracy.md``). Vessel-v1 keeps Newton: with its stiffer
+#: contacts, PGS cut the resolved-rate controller's hits from 7 to 5 of 10.
+SIM_V1 = SimConfig(solver="pgs", cone="elliptic")
 #: Env defaults of the v1 anatomies: 5 mm per unit, so at the action limit 0.4 the drive advances 2 mm per
 #: decision (33 mm/s, under its 40).
 ENV_KWARGS_V1 = {"insertion_gain_mm": 5.0}
@@ -249,7 +255,7 @@ ENTRY = register_anatomy(
         max_episode_steps=150,
         insertion_max_mm=ROBOT_V1.insertion_max_mm,
         robot=ROBOT_V1,
-        env_kwargs=ENV_KWARGS_V1,
+        env_kwargs={**ENV_KWARGS_V1, "sim": SIM_V1},
         scripted_actuation=scripted_actuation,
         min_target_separation_mm=7.0,
         targets_on_wall_mm=2.0,

@@ -70,7 +70,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import mujoco
 import numpy as np
@@ -116,7 +116,8 @@ class VesselV1Config:
     """Angle between the two iliacs; each is half of it off the aorta's axis."""
     branch_length_mm: float = 100.0
     """Centreline length of each iliac from the point where the iliac centrelines meet; the targets lie in its
-    last 40 %, and a robot pushed on past its open end (from ~160 mm of insertion) leaves the model."""
+    last 40 % (at 130-155 mm of insertion). A straight-inserted tip reaches the open end at ~160 mm of
+    insertion, where the drive's stroke stops here (``ROBOT_VESSEL_V1``)."""
     ring_spacing_mm: float = 12.0
     """Distance between wall rings along a centreline."""
     trunk_n_around: int = 16
@@ -521,6 +522,10 @@ def scripted_actuation(rng: np.random.Generator) -> list[np.ndarray]:
     return [np.array([0.0, 0.0, 0.0, 0.0, first]), steer, final]
 
 
+#: Stomach-v1's robot, its drive's stroke stopped at 160 mm: the tip would leave the model past the iliacs'
+#: open ends (measured: a straight insertion leaves at 160 mm). The deepest target needs 154 mm.
+ROBOT_VESSEL_V1 = replace(ROBOT_V1, insertion_max_mm=160.0)
+
 ENTRY = register_anatomy(
     AnatomyEntry(
         name="vessel_v1",
@@ -529,8 +534,8 @@ ENTRY = register_anatomy(
         # 150 decisions of 60 ms (9 s): at 2 mm of insertion per decision the deepest target (158 mm of
         # insertion) takes 79 decisions, leaving ~70 to steer; the same horizon as Stomach-v1.
         max_episode_steps=150,
-        insertion_max_mm=ROBOT_V1.insertion_max_mm,
-        robot=ROBOT_V1,
+        insertion_max_mm=ROBOT_VESSEL_V1.insertion_max_mm,
+        robot=ROBOT_VESSEL_V1,
         env_kwargs=ENV_KWARGS_V1,
         scripted_actuation=scripted_actuation,
         min_target_separation_mm=5.0,

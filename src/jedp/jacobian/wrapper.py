@@ -14,6 +14,8 @@ Modes
     start of the probes, and keeps collisions on when it already touches the anatomy: switching off a
     wall that holds a pre-stressed body releases its stored bending within the probes, and the body
     then sits inside the wall when contacts return (in the tight vessel this blew the simulation up).
+    It also keeps them on in an anatomy that pushes on the links (blood flow): over the probes' 120 ms
+    the flow carries a free shaft through a wall that is not there.
     ``False`` always skips collisions (the paper's literal rule), ``True`` never does.
     ``dO_i`` is the change caused by probe ``i`` from where probe ``i-1`` left the robot. Afterwards one
     return move of the same duration undoes the cumulative command (minus every probe applied), so the
@@ -186,7 +188,7 @@ class JacobianExploration(
         ok = True
         contacts = self.probe_contacts
         if contacts == "auto":
-            contacts = bool(base.physics.in_contact)
+            contacts = bool(base.physics.in_contact) or base.physics.anatomy.exerts_link_forces
         self._contacts_now = contacts
         if self.mode == "snapshot":
             snap = base.save_state()

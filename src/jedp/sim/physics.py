@@ -28,6 +28,10 @@ _CONTROLS = mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_QFRC_APPLIED
 _CONTROLS_XFRC = _CONTROLS | mujoco.mjtState.mjSTATE_XFRC_APPLIED
 
 
+_SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG, "pgs": mujoco.mjtSolver.mjSOL_PGS}
+_CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Time stepping of the simulation."""
@@ -40,8 +44,19 @@ class SimConfig:
     """Gravity on the robot (off as in the authors' SOFA scene; a 15 kPa rod cannot carry its weight)."""
     solver_iterations: int = 30
     """Constraint solver iterations per step."""
+    solver: str = "newton"
+    """MuJoCo constraint solver: ``newton`` (v0), ``cg`` or ``pgs``. In contact-rich scenes PGS is about 2x
+    faster per step at the same accuracy class (``benchmarks/solver_accuracy.py``)."""
+    cone: str = "pyramidal"
+    """Friction cone: ``pyramidal`` (MuJoCo's default) or ``elliptic``."""
+    solver_tolerance: float = 1e-8
+    """Early-termination tolerance of the constraint solver (MuJoCo's default)."""
 
     def __post_init__(self) -> None:
+        if self.solver not in _SOLVERS:
+            raise ValueError(f"SimConfig.solver must be one of {sorted(_SOLVERS)}, got {self.solver!r}")
+        if self.cone not in _CONES:
+            raise ValueError(f"SimConfig.cone must be one of {sorted(_CONES)}, got {self.cone!r}")
         if not (0 < self.timestep_s <= 0.01):
             raise ValueError(f"SimConfig.timestep_s must lie in (0, 0.01], got {self.timestep_s!r}")
         if not (self.control_period_s >= self.timestep_s):
@@ -134,6 +149,9 @@ class EndoscopePhysics:
         opt.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE
         opt.gravity = [0.0, 0.0, -9.81] if self.sim_cfg.gravity else [0.0, 0.0, 0.0]
         opt.iterations = self.sim_cfg.solver_iterations
+        opt.solver = _SOLVERS[self.sim_cfg.solver]
+        opt.cone = _CONES[self.sim_cfg.cone]
+        opt.tolerance = self.sim_cfg.solver_tolerance
         spec.visual.global_.offwidth = 1920
         spec.visual.global_.offheight = 1080
         spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
