@@ -1,10 +1,17 @@
-"""Training throughput: environment steps per second including PPO updates, PPO-RL vs JEDP-RL.
+"""Training throughput against the physics bound: PPO-RL and JEDP-RL, on JEDP/Stomach-v0 and -v1.
 
-Both methods train with the same hyperparameters (jedp/data/ppo.yml) for ``--steps`` steps with each
-vectorized-env kind in ``--vec-env`` (``thread``: `jedp train`'s default, ``subproc``: SB3's
-SubprocVecEnv) and ``--n-envs`` envs. Every configuration runs ``--repeats`` times, interleaved (the
-configurations take turns), so that slow phases of a shared VM hit all of them alike; the table reports
-the median and the range. Targets of issue 3: >= 600 steps/s for PPO-RL and >= 200 for JEDP-RL on 2 cores.
+For each env and method, measured in one run (this VM's timings swing +-30 % between runs, so compare the
+ratios):
+
+- **bound**: the summed rate of ``--cores`` single-env processes stepping at the same time, with random
+  actions through the method's own env stack (the plain env for PPO-RL, ``JacobianExploration`` around it
+  for JEDP-RL). Two vCPUs do not scale perfectly, so this is lower than ``cores`` x one process alone,
+  which is reported beside it.
+- **training**: ``jedp train`` (``jedp.train.train``) with ``--n-envs`` envs on the given vectorized env,
+  env steps per second of the whole run including PPO's updates.
+- **ratio**: training / bound. Issue 12's goals: PPO-RL >= 0.6, JEDP-RL >= 0.5.
+
+Every configuration runs ``--repeats`` times, interleaved, and the table reports medians (and ranges).
 
 Run: ``python benchmarks/train_throughput.py`` on an idle machine.
 """
@@ -14,6 +21,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import multiprocessing as mp
 import os
 import platform
 import shutil
@@ -24,83 +32,136 @@ from pathlib import Path
 
 import mujoco
 
-from jedp.train import TrainConfig, train
+GOAL = {"ppo": 0.6, "jedp": 0.5}
 
-TARGET = {"ppo": 600, "jedp": 200}
+
+def _step_env(env_id: str, method: str, seconds: float, seed: int, barrier, out) -> None:
+    """One process: build the method's env, wait for the others, step random actions for ``seconds``."""
+    import gymnasium as gym
+    import numpy as np
+
+    import jedp  # noqa: F401  (registers the envs)
+    from jedp.methods import get_method
+    from jedp.runs.config import default_jacobian_settings
+
+    env = get_method(method).wrap(gym.make(env_id), default_jacobian_settings())
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    space = env.action_space
+    actions = rng.uniform(space.low, space.high, (4096, *space.shape)).astype(np.float32)
+    for a in actions[:20]:  # warm-up: caches, first resets
+        if any(env.step(a)[2:4]):
+            env.reset()
+    barrier.wait()
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        _, _, term, trunc, _ = env.step(actions[n % len(actions)])
+        n += 1
+        if term or trunc:
+            env.reset()
+    out.put(n / (time.perf_counter() - t0))
+    env.close()
+
+
+def env_rate(env_id: str, method: str, processes: int, seconds: float) -> float:
+    """Summed steps/s of ``processes`` single-env processes stepping at the same time."""
+    ctx = mp.get_context("spawn")
+    barrier, out = ctx.Barrier(processes), ctx.Queue()
+    procs = [
+        ctx.Process(target=_step_env, args=(env_id, method, seconds, 100 + i, barrier, out)) for i in range(processes)
+    ]
+    for p in procs:
+        p.start()
+    rates = [out.get(timeout=600) for _ in procs]
+    for p in procs:
+        p.join()
+    return sum(rates)
+
+
+def train_rate(env_id: str, method: str, steps: int, n_envs: int, vec_env: str, tmp: Path) -> float:
+    from jedp.train import TrainConfig, train
+
+    cfg = TrainConfig(
+        method=method,
+        env_id=env_id,
+        steps=steps,
+        n_envs=n_envs,
+        vec_env=vec_env,
+        out=str(tmp),
+        checkpoint_every=10**9,
+        checkpoint_every_s=1e9,
+    )
+    run = train(cfg, progress_bar=False, argv=["benchmark"])
+    rate = json.loads((run / "summary.json").read_text())["steps_per_s_this_session"]
+    shutil.rmtree(run, ignore_errors=True)
+    return float(rate)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=16384)
     cores = os.cpu_count() or 1
-    ap.add_argument("--n-envs", type=int, nargs="+", default=[cores], help="env counts (default: the cores)")
-    ap.add_argument("--vec-env", nargs="+", default=["thread", "subproc"], choices=["thread", "subproc", "dummy"])
+    ap.add_argument("--envs", nargs="+", default=["JEDP/Stomach-v0", "JEDP/Stomach-v1"])
     ap.add_argument("--methods", nargs="+", default=["ppo", "jedp"], choices=["ppo", "jedp"])
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--steps", type=int, default=16384, help="steps of each training (PPO-RL; JEDP-RL: a third)")
+    ap.add_argument("--n-envs", type=int, default=cores, help="envs of each training")
+    ap.add_argument("--vec-env", default="thread", choices=["thread", "subproc", "dummy"])
+    ap.add_argument("--cores", type=int, default=cores, help="processes of the bound")
+    ap.add_argument("--seconds", type=float, default=10.0, help="stepping time of each bound measurement")
+    ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--out", default="benchmarks/results/train_throughput.md")
     args = ap.parse_args()
-    configs = list(itertools.product(args.methods, args.vec_env, args.n_envs))
-    rates: dict[tuple, list[float]] = {c: [] for c in configs}
+    configs = list(itertools.product(args.envs, args.methods))
+    bound: dict[tuple, list[float]] = {c: [] for c in configs}
+    single: dict[tuple, list[float]] = {c: [] for c in configs}
+    trained: dict[tuple, list[float]] = {c: [] for c in configs}
     tmp = Path(tempfile.mkdtemp(prefix="jedp_bench_"))
-    t_start = time.time()
-    load_start = os.getloadavg()
+    t_start, load_start = time.time(), os.getloadavg()
     try:
         for rep in range(args.repeats):
-            for method, vec_env, n_envs in configs:
-                cfg = TrainConfig(
-                    method=method,
-                    steps=args.steps,
-                    n_envs=n_envs,
-                    vec_env=vec_env,
-                    out=str(tmp),
-                    checkpoint_every=10**9,
+            for env_id, method in configs:
+                c = (env_id, method)
+                single[c].append(env_rate(env_id, method, 1, args.seconds))
+                bound[c].append(env_rate(env_id, method, args.cores, args.seconds))
+                steps = args.steps if method == "ppo" else max(2048, args.steps // 3)
+                trained[c].append(train_rate(env_id, method, steps, args.n_envs, args.vec_env, tmp))
+                print(
+                    f"[{rep + 1}/{args.repeats}] {env_id} {method}: one process {single[c][-1]:.0f}, "
+                    f"{args.cores} at once {bound[c][-1]:.0f}, training {trained[c][-1]:.0f} steps/s",
+                    flush=True,
                 )
-                run = train(cfg, progress_bar=False, argv=["benchmark"])
-                s = json.loads((run / "summary.json").read_text())
-                rate = s["steps_per_s_this_session"]
-                rates[(method, vec_env, n_envs)].append(rate)
-                print(f"[{rep + 1}/{args.repeats}] {method} {vec_env} x{n_envs}: {rate} steps/s")
-                shutil.rmtree(run, ignore_errors=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    med = statistics.median
     rows = []
-    for (method, vec_env, n_envs), r in rates.items():
-        med = statistics.median(r)
-        verdict = "meets" if med >= TARGET[method] else "MISSES"
+    for env_id, method in configs:
+        c = (env_id, method)
+        ratio = med(trained[c]) / med(bound[c])
+        verdict = "meets" if ratio >= GOAL[method] else "misses"
         rows.append(
-            f"| {method} | {vec_env} | {n_envs} | {args.steps} | {med:.0f} | {min(r):.0f}-{max(r):.0f} | "
-            f">= {TARGET[method]} ({verdict}) |"
+            f"| {env_id} | {method} | {med(single[c]):.0f} | {med(bound[c]):.0f} "
+            f"({min(bound[c]):.0f}-{max(bound[c]):.0f}) | {med(bound[c]) / med(single[c]):.2f} "
+            f"| {med(trained[c]):.0f} ({min(trained[c]):.0f}-{max(trained[c]):.0f}) | **{ratio:.2f}** "
+            f"| >= {GOAL[method]} ({verdict}) |"
         )
-    ratios = []
-    for vec_env, n_envs in itertools.product(args.vec_env, args.n_envs):
-        if "ppo" in args.methods and "jedp" in args.methods:
-            p = statistics.median(rates[("ppo", vec_env, n_envs)])
-            j = statistics.median(rates[("jedp", vec_env, n_envs)])
-            ratios.append(f"PPO-RL / JEDP-RL, {vec_env} x{n_envs}: {p / j:.2f}.")
-        if "thread" in args.vec_env and "subproc" in args.vec_env and vec_env == "thread":
-            for method in args.methods:
-                t = statistics.median(rates[(method, "thread", n_envs)])
-                s = statistics.median(rates[(method, "subproc", n_envs)])
-                ratios.append(f"{method}: thread / subproc, x{n_envs}: {t / s:.2f}.")
     lines = [
-        "# Training throughput (env steps/s including PPO updates)",
+        "# Training throughput against the physics bound",
         "",
-        f"Machine: {platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
-        f"MuJoCo {mujoco.__version__}. JEDP/Stomach-v0, hyperparameters jedp/data/ppo.yml (n_steps 512 per env, "
-        f"10 epochs, batch 256), one torch thread. {args.repeats} interleaved repeats per row; load average "
-        f"at start {load_start[0]:.2f}, benchmark wall time {(time.time() - t_start) / 60:.1f} min.",
+        f"Machine: {platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, MuJoCo "
+        f"{mujoco.__version__}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. Training: `jedp train` "
+        f"with {args.n_envs} envs ({args.vec_env}), hyperparameters jedp/data/ppo.yml (n_steps 512 per env, "
+        f"10 epochs, batch 256), {args.steps} steps for PPO-RL and {max(2048, args.steps // 3)} for JEDP-RL. "
+        f"Bound: {args.cores} single-env processes stepping random actions for {args.seconds:g} s at the same "
+        f"time. {args.repeats} interleaved repeats; load average at start {load_start[0]:.2f}; wall time "
+        f"{(time.time() - t_start) / 60:.1f} min.",
         f"Command: `python benchmarks/train_throughput.py{_cli_suffix(ap, args)}`",
         "",
-        "| method | vec env | envs | steps | steps/s (median) | range | target |",
-        "|---|---|---|---|---|---|---|",
+        f"| env | method | one process [steps/s] | bound: {args.cores} processes at once [steps/s] "
+        "| bound / one | training [steps/s] | training / bound | goal |",
+        "|---|---|---:|---:|---:|---:|---:|---|",
         *rows,
         "",
-        *ratios,
-        "",
-        "`thread` (ThreadVecEnv, `jedp train`'s default) steps the envs in threads of the training process:",
-        "each env's control period is one `mujoco.rollout` call that runs its 12 substeps with the GIL",
-        "released. `subproc` is SB3's SubprocVecEnv (one process per env, pipes and pickling).",
-        "JEDP-RL runs 5 probes + 1 return move of 20 ms each per RL step (36 MuJoCo steps instead of 12).",
+        "Medians over the repeats (ranges in brackets). JEDP-RL's steps are RL steps, each with 5 probes and a",
+        "return move of 20 ms (36 MuJoCo steps instead of 12).",
     ]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text("\n".join(lines) + "\n")

@@ -17,6 +17,7 @@ from jedp.study import (
     TRAIN,
     TRAIN_ENV,
     TRANSFER_ENV,
+    V0_ENVS,
     LocalExecutor,
     Stage,
     StudyConfig,
@@ -28,9 +29,14 @@ from jedp.study import (
 CLAIM_KEYS = {"claim", "paper", "ours", "verdict"}
 
 
-def reproduce(out, budget: str = "smoke", timeout: int = 1500) -> subprocess.CompletedProcess:
+def reproduce_cmd(out, budget: str = "smoke", anatomies: str = "v0") -> list[str]:
+    """The study command; the pipeline's tests run the v0 anatomies (no contact: ~3x faster than v1)."""
     cmd = [sys.executable, "-m", "jedp.cli.main", "reproduce", "--budget", budget, "--out", str(out)]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    return [*cmd, "--anatomies", anatomies]
+
+
+def reproduce(out, budget: str = "smoke", timeout: int = 1500, anatomies: str = "v0") -> subprocess.CompletedProcess:
+    return subprocess.run(reproduce_cmd(out, budget, anatomies), capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +83,7 @@ def test_results_schema(smoke):
         assert set(v["finetuned_branch"]) >= {"upper", "lower", "ratio"}
     assert set(res["convergence_steps"]) == {"ppo", "jedp"}
     # The report's videos read the env ids from here, not from literals.
-    assert (res["info"]["train_env"], res["info"]["transfer_env"]) == (TRAIN_ENV, TRANSFER_ENV)
+    assert (res["info"]["train_env"], res["info"]["transfer_env"]) == V0_ENVS
     assert [c["key"] for c in res["info"]["conditions"]["table2"]] == list(seed["table2"])
     evals = json.loads((out / "state.json").read_text())["evals"]
     assert len(evals) == 2 * (1 + 3 + 2)
@@ -124,12 +130,13 @@ def test_killed_at_every_stage_completes_with_the_uninterrupted_results(smoke, t
     import os
 
     from jedp.runs import read_episodes
-    from jedp.study import KILL_AT_STEP_ENV, TRAIN_ENV, TRANSFER_ENV, steps_trained
+    from jedp.study import KILL_AT_STEP_ENV, steps_trained
 
     reference, _ = smoke
     n_envs = os.cpu_count() or 1
-    train, evaluation = steps_trained(TRAIN_ENV, 2048, n_envs), 300
-    assert steps_trained(TRANSFER_ENV, 1024, n_envs) > 300  # the fine-tune's first checkpoint comes later
+    train_env, transfer_env = V0_ENVS
+    train, evaluation = steps_trained(train_env, 2048, n_envs), 300
+    assert steps_trained(transfer_env, 1024, n_envs) > 300  # the fine-tune's first checkpoint comes later
     kill_at = [
         1500,  # PPO-RL training, after its checkpoint at 1024
         train + 1500,  # JEDP-RL training
@@ -137,7 +144,7 @@ def test_killed_at_every_stage_completes_with_the_uninterrupted_results(smoke, t
         2 * train + 5 * evaluation + 300,  # PPO-RL's vessel fine-tune, before its first checkpoint
     ]
     out = tmp_path / "study"
-    cmd = [sys.executable, "-m", "jedp.cli.main", "reproduce", "--budget", "smoke", "--out", str(out)]
+    cmd = reproduce_cmd(out)
     for k in kill_at:
         proc = subprocess.run(
             cmd, capture_output=True, text=True, timeout=900, env={**os.environ, KILL_AT_STEP_ENV: str(k)}
@@ -268,3 +275,18 @@ def test_study_config_validates():
     from jedp.methods import METHODS
 
     assert StudyConfig().methods == tuple(METHODS)
+
+
+def test_the_default_study_runs_on_the_v1_anatomies(tmp_path):
+    """``jedp reproduce`` without ``--anatomies`` trains in Stomach-v1 and transfers to Vessel-v1."""
+    cmd = [sys.executable, "-m", "jedp.cli.main", "reproduce", "--budget", "smoke", "--out", str(tmp_path / "v1")]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1500)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    res = json.loads((tmp_path / "v1" / "results.json").read_text())
+    assert (res["info"]["train_env"], res["info"]["transfer_env"]) == (TRAIN_ENV, TRANSFER_ENV)
+    assert (TRAIN_ENV, TRANSFER_ENV) == ("JEDP/Stomach-v1", "JEDP/Vessel-v1")
+    seed = res["seeds"][0]
+    for m in ("ppo", "jedp"):
+        assert 0.0 <= seed["table1"][m]["SR"] <= 100.0 and seed["table1"][m]["AE"] > 0
+        assert set(seed["vessel"][m]["finetuned_branch"]) >= {"upper", "lower"}
+    assert "JEDP/Stomach-v1" in (tmp_path / "v1" / "report.md").read_text()

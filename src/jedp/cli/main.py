@@ -184,7 +184,17 @@ def cmd_reproduce(args) -> int:
 
     out = _check_out_folder(args.out)
     t0 = time.time()
-    config = StudyConfig(budget=args.budget, seeds=args.seeds)
+    from jedp.study import ANATOMY_SETS
+
+    train_env, transfer_env = ANATOMY_SETS[args.anatomies]
+    methods = tuple(args.methods) if args.methods else None
+    config = StudyConfig(
+        budget=args.budget,
+        seeds=args.seeds,
+        train_env=train_env,
+        transfer_env=transfer_env,
+        **({"methods": methods} if methods else {}),
+    )
     # The study trains and evaluates (resumably); the report only reads what it returns. Writing the report
     # inside the session counts its time in the session's wall time, as before.
     with study_session(config, out, argv=["jedp", *sys.argv[1:]]) as (results, info):
@@ -310,6 +320,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="step counts: smoke (about 1.5 min, checks the pipeline), quick (about 30 min), paper (the paper's)",
     )
     rp.add_argument("--seeds", type=int, default=1, help="trainings per method; >= 2 adds bootstrap CIs")
+    rp.add_argument(
+        "--methods",
+        nargs="+",
+        default=None,
+        metavar="METHOD",
+        help="registered methods to train and compare (default: the paper's, ppo and jedp)",
+    )
+    rp.add_argument(
+        "--anatomies",
+        choices=["v1", "v0"],
+        default="v1",
+        help="v1: JEDP/Stomach-v1 and JEDP/Vessel-v1 (contact-rich); v0: JEDP/Stomach-v0 and JEDP/Vessel-v0",
+    )
     rp.add_argument("--out", default="reports/study", help="report folder; given again, the study resumes")
     rp.set_defaults(fn=cmd_reproduce)
     return p

@@ -33,6 +33,8 @@ class Method:
     """Import path of the SB3 algorithm class."""
     settings_keys: tuple[str, ...] = field(default=())
     """Method settings that change the observation (compared when fine-tuning)."""
+    in_default_study: bool = True
+    """Whether ``jedp reproduce`` trains it without ``--methods`` (the paper's two methods; baselines opt in)."""
 
     def algorithm_class(self) -> type:
         module, name = self.algorithm.rsplit(".", 1)
@@ -67,6 +69,11 @@ def get_method(name: str) -> Method:
 
 def method_names() -> tuple[str, ...]:
     return tuple(METHODS)
+
+
+def default_study_methods() -> tuple[str, ...]:
+    """The methods ``jedp reproduce`` trains by default, in registration order."""
+    return tuple(name for name, m in METHODS.items() if m.in_default_study)
 
 
 def _jedp_wrap(env: gym.Env, settings: Mapping[str, Any]) -> gym.Env:

@@ -14,7 +14,7 @@ This package never imports ``jedp.report``: the CLI runs the study, then writes 
 
 from jedp.study.budgets import BUDGETS, Budget
 from jedp.study.conditions import TABLE1, TABLE2, Condition
-from jedp.study.config import TRAIN_ENV, TRANSFER_ENV, StudyConfig
+from jedp.study.config import ANATOMY_SETS, TRAIN_ENV, TRANSFER_ENV, V0_ENVS, StudyConfig
 from jedp.study.executor import Executor, LocalExecutor, dependency_order
 from jedp.study.grid import build_grid, steps_trained
 from jedp.study.progress import KILL_AT_STEP_ENV, Progress
@@ -24,6 +24,7 @@ from jedp.study.stages import EVALUATE, FINETUNE, KINDS, TRAIN, Stage
 from jedp.study.state import Study
 
 __all__ = [
+    "ANATOMY_SETS",
     "BUDGETS",
     "EVALUATE",
     "FINETUNE",
@@ -34,6 +35,7 @@ __all__ = [
     "TRAIN",
     "TRAIN_ENV",
     "TRANSFER_ENV",
+    "V0_ENVS",
     "Budget",
     "Condition",
     "Executor",

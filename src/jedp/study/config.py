@@ -6,18 +6,23 @@ import os
 from dataclasses import dataclass, field
 from typing import Any
 
-from jedp.methods import METHODS, get_method
+from jedp.methods import get_method
+from jedp.methods.registry import default_study_methods
 from jedp.study.budgets import BUDGETS, Budget
 
-TRAIN_ENV = "JEDP/Stomach-v0"
-"""Default training anatomy: training, Fig. 3, Tables I and II."""
-TRANSFER_ENV = "JEDP/Vessel-v0"
+TRAIN_ENV = "JEDP/Stomach-v1"
+"""Default training anatomy: training, Fig. 3, Tables I and II (v1: the shaft leans on the wall)."""
+TRANSFER_ENV = "JEDP/Vessel-v1"
 """Default unseen anatomy: zero-shot evaluation, fine-tuning and Fig. 5."""
+V0_ENVS = ("JEDP/Stomach-v0", "JEDP/Vessel-v0")
+"""The v0 study's anatomies (``jedp reproduce --anatomies v0``): no wall contact; fast, for the pipeline's tests."""
+ANATOMY_SETS = {"v1": (TRAIN_ENV, TRANSFER_ENV), "v0": V0_ENVS}
+"""``jedp reproduce --anatomies KEY``: (training env, transfer env)."""
 
 
 def registered_methods() -> tuple[str, ...]:
-    """Every method of the registry, in registration order."""
-    return tuple(METHODS)
+    """The registry's methods that the study trains by default (``Method.in_default_study``), in order."""
+    return default_study_methods()
 
 
 @dataclass(frozen=True)
