@@ -38,6 +38,7 @@ import mujoco
 import numpy as np
 
 import jedp
+from jedp.anatomies.registry import anatomy_of_env
 from jedp.controllers import make_controller
 from jedp.envs.layout import ACTION_LIMIT
 from jedp.study.conditions import TABLE2
@@ -148,6 +149,7 @@ def hold_motion(env_id: str, kwargs: dict, depth_mm: float, seed: int) -> tuple[
     base = env.unwrapped
     env.reset(seed=seed, options={"target_index": 0})
     gain = base.action_gains_mm[4]
+    depth_mm = min(depth_mm, base.robot_cfg.insertion_max_mm)  # Vessel-v1's drive stops at 160 mm
     while base.physics.insertion_mm < depth_mm - 1e-9:
         step = min(ACTION_LIMIT, (depth_mm - base.physics.insertion_mm) / gain)
         env.step(np.array([0, 0, 0, 0, step], np.float32))
@@ -213,7 +215,9 @@ def main() -> None:
     j_ratio = float(np.median(ratios)) if ratios else float("nan")
     print(f"jacobians done ({time.time() - t0:.0f} s)", flush=True)
 
-    # 3. Fixed actuation: peristalsis and tissue.
+    # 3. Fixed actuation: peristalsis and tissue, at depths inside the drive's range.
+    reach = anatomy_of_env(env_id).robot_config().insertion_max_mm
+    depths = sorted({min(d, reach) for d in DEPTHS_MM})
     hold = {}
     for key, kw in {
         "nominal": {},
@@ -221,7 +225,7 @@ def main() -> None:
         "tissue_half": {"tissue_young_modulus": conditions["peristalsis_x2_altered_tissue"]["tissue_young_modulus"]},
         "still": {"peristalsis_scale": 0.0},
     }.items():
-        hold[key] = [hold_motion(env_id, kw, d, seed=7) for d in DEPTHS_MM]
+        hold[key] = [hold_motion(env_id, kw, d, seed=7) for d in depths]
     ptp = {k: [v[0] for v in vals] for k, vals in hold.items()}
     force = {k: [v[1] for v in vals] for k, vals in hold.items()}
     ptp_diff = float(np.mean(np.array(ptp["peristalsis_x2_altered_tissue"]) - np.array(ptp["nominal"])))
@@ -268,7 +272,7 @@ def main() -> None:
         f"| robot E: median drift-free tip-Jacobian change 10k vs 25k, over ||J(15k)|| ({len(ratios)} contact "
         f"poses) | {j_ratio:.2f} | {'yes' if j_ratio >= 0.2 else 'no'} |",
         f"| peristalsis: tip peak-to-peak over one period, x2 + half tissue minus x1 (depths "
-        f"{', '.join(f'{d:.0f}' for d in DEPTHS_MM)} mm) | {ptp_diff:+.1f} mm | "
+        f"{', '.join(f'{d:.0f}' for d in depths)} mm) | {ptp_diff:+.1f} mm | "
         f"{'yes' if abs(ptp_diff) >= 3 else 'no'} |",
         f"| tissue: mean contact-force change with half tissue E | {100 * force_change:.0f} % | "
         f"{'yes' if force_change >= 0.2 else 'no'} |",

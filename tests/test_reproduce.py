@@ -274,7 +274,9 @@ def test_study_config_validates():
         StudyConfig(budget="smoke", methods=("nope",))
     from jedp.methods import METHODS
 
-    assert StudyConfig().methods == tuple(METHODS)
+    # The paper's two methods by default; the baselines join with --methods.
+    assert StudyConfig().methods == ("ppo", "jedp") and len(METHODS) > 2
+    assert StudyConfig(methods=("ppo", "framestack-ppo")).methods == ("ppo", "framestack-ppo")
 
 
 def test_the_default_study_runs_on_the_v1_anatomies(tmp_path):

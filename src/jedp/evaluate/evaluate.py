@@ -19,18 +19,30 @@ from jedp.runs import folder
 
 
 class TrainedPolicy:
-    """A saved policy (loaded through its method) with its frozen observation normalization, deterministic."""
+    """A saved policy (loaded through its method) with its frozen observation normalization, deterministic.
+
+    A recurrent method's policy (``Method.recurrent``, e.g. Recurrent-PPO) carries its LSTM state from step to
+    step of an episode; :meth:`reset` (called at every episode start by ``run_episode``) starts it afresh.
+    """
 
     def __init__(self, run_dir: str | Path) -> None:
         self.run_dir = Path(run_dir)
         if not (self.run_dir / "model.zip").exists():
             raise FileNotFoundError(f"{self.run_dir} has no model.zip (not a finished training run)")
-        self.model = folder.load_model(self.run_dir)
+        method = folder.load_run_config(self.run_dir).method
+        self.recurrent = get_method(method).recurrent
+        self.model = folder.load_model(self.run_dir, method)
         self.obs_shape = self.model.observation_space.shape
         self._rms = None
         norm = folder.load_normalization(self.run_dir / "vecnormalize.pkl")
         if norm is not None:
             self._rms, self._clip, self._eps = norm.obs_rms, norm.clip_obs, norm.epsilon
+        self.reset()
+
+    def reset(self) -> None:
+        """A new episode: a recurrent policy's next step starts from a fresh LSTM state."""
+        self._state = None
+        self._episode_start = np.ones((1,), dtype=bool)
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         if self._rms is None:
@@ -39,7 +51,13 @@ class TrainedPolicy:
         return np.clip(z, -self._clip, self._clip).astype(np.float32)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        action, _ = self.model.predict(self.normalize(obs), deterministic=True)
+        if not self.recurrent:
+            action, _ = self.model.predict(self.normalize(obs), deterministic=True)
+            return action
+        action, self._state = self.model.predict(
+            self.normalize(obs), state=self._state, episode_start=self._episode_start, deterministic=True
+        )
+        self._episode_start = np.zeros((1,), dtype=bool)
         return action
 
 

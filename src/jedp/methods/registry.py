@@ -1,4 +1,4 @@
-"""The method registry: PPO-RL and JEDP-RL today (the baselines issue adds more)."""
+"""The method registry: the paper's PPO-RL and JEDP-RL, and the FrameStack-PPO and Recurrent-PPO baselines."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import gymnasium as gym
 
 from jedp.envs.layout import OBS_LAYOUT
 from jedp.jacobian.wrapper import JacobianExploration, augmented_dim
+from jedp.methods.framestack import FRAME_STACK, StackedObservations
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,25 @@ class Method:
     """Method settings that change the observation (compared when fine-tuning)."""
     in_default_study: bool = True
     """Whether ``jedp reproduce`` trains it without ``--methods`` (the paper's two methods; baselines opt in)."""
+    policy: str | None = None
+    """The algorithm's policy name (e.g. ``MlpLstmPolicy``); None: the hyperparameters' ``policy``."""
+    policy_kwargs: tuple[tuple[str, Any], ...] = ()
+    """Policy keyword arguments added to the hyperparameters' ``policy_kwargs`` (e.g. the LSTM's size)."""
+    recurrent: bool = False
+    """The policy carries a hidden state through an episode: ``predict`` takes ``state`` and ``episode_start``,
+    and the exact-resume state holds the LSTM states."""
+
+    def resolve_hyperparams(self, hp: Mapping[str, Any]) -> dict[str, Any]:
+        """The shared hyperparameters (``jedp.train.hyperparams.load_hyperparams``) as this method trains with
+        them: everything the algorithm accepts is kept; the policy name and extra policy arguments are its own."""
+        out = dict(hp)
+        if self.policy is not None:
+            out["policy"] = self.policy
+        if self.policy_kwargs:
+            ppo = dict(out["ppo"])
+            ppo["policy_kwargs"] = {**ppo.get("policy_kwargs", {}), **dict(self.policy_kwargs)}
+            out["ppo"] = ppo
+        return out
 
     def algorithm_class(self) -> type:
         module, name = self.algorithm.rsplit(".", 1)
@@ -99,5 +119,38 @@ register(
         observation_dim=lambda settings: augmented_dim(settings.get("features", "all")),
         observation_flags=lambda settings: f"--method jedp --features {settings.get('features', 'all')}",
         settings_keys=("features",),
+    )
+)
+
+
+# ---------------------------------------------------------------------------------------------- baselines
+# Learning baselines (the baselines issue): PPO with a short observation history, and PPO with an LSTM policy.
+# Both train with the paper's PPO hyperparameters (jedp/data/ppo.yml); neither is in the default study.
+register(
+    Method(
+        name="framestack-ppo",
+        label="FrameStack-PPO",
+        color="tab:green",
+        wrap=lambda env, settings: StackedObservations(env, FRAME_STACK),
+        observation_dim=lambda settings: FRAME_STACK * OBS_LAYOUT.dim,
+        observation_flags=lambda settings: "--method framestack-ppo",
+        in_default_study=False,
+    )
+)
+register(
+    Method(
+        name="recurrent-ppo",
+        label="Recurrent-PPO",
+        color="tab:purple",
+        wrap=lambda env, settings: env,
+        observation_dim=lambda settings: OBS_LAYOUT.dim,
+        observation_flags=lambda settings: "--method recurrent-ppo",
+        algorithm="sb3_contrib.RecurrentPPO",
+        in_default_study=False,
+        # One 256-unit LSTM each for actor and critic (sb3-contrib's defaults, spelled out), then the paper's
+        # MLP heads (net_arch of ppo.yml).
+        policy="MlpLstmPolicy",
+        policy_kwargs=(("lstm_hidden_size", 256), ("n_lstm_layers", 1), ("enable_critic_lstm", True)),
+        recurrent=True,
     )
 )

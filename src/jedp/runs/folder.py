@@ -50,6 +50,8 @@ def run_name(cfg: TrainConfig) -> str:
 
 
 def versions() -> dict[str, str]:
+    import importlib.metadata
+
     import gymnasium as gym
     import mujoco
     import stable_baselines3
@@ -57,10 +59,15 @@ def versions() -> dict[str, str]:
 
     import jedp
 
+    try:
+        contrib = importlib.metadata.version("sb3-contrib")
+    except importlib.metadata.PackageNotFoundError:
+        contrib = "not installed"
     return {
         "jedp": jedp.__version__,
         "mujoco": mujoco.__version__,
         "stable_baselines3": stable_baselines3.__version__,
+        "sb3_contrib": contrib,
         "torch": str(torch.__version__),
         "gymnasium": gym.__version__,
         "python": platform.python_version(),
@@ -198,6 +205,12 @@ def latest_checkpoint(run_dir: Path) -> tuple[Path, dict] | None:
 def check_finetune_compatible(src: Path, src_cfg: TrainConfig, cfg: TrainConfig) -> None:
     """Refuse to fine-tune a model whose observation differs from the new run's, naming settings and sizes."""
     old, new = get_method(src_cfg.method), get_method(cfg.method)
+    policy = lambda m: m.algorithm.rsplit(".", 1)[-1] + (f" {m.policy}" if m.policy else "")
+    if (old.algorithm, old.policy) != (new.algorithm, new.policy):
+        raise ValueError(
+            f"{src} was trained with --method {old.name} ({old.label}: {policy(old)}) but this run uses "
+            f"--method {new.name} ({new.label}: {policy(new)}): fine-tune with --method {old.name}"
+        )
     a, b = old.observation_flags(src_cfg.jacobian), new.observation_flags(cfg.jacobian)
     if a != b:
         raise ValueError(

@@ -6,6 +6,8 @@ observation statistics, what decides the rest of the run is:
 - every environment in the middle of its episode: the physics, the env's RNG, the episode's step count
   and the Monitor's running return (each env stack is pickled whole, through :class:`SnapshotEnv`);
 - PPO's last observation and episode-start flags, and VecNormalize's running discounted returns;
+- for a recurrent policy (sb3-contrib's RecurrentPPO), the actor's and critic's LSTM states after the last
+  step (``_last_lstm_states``, which ``model.zip`` leaves out: a loaded model starts from zeros);
 - the global RNGs (torch samples the actions, numpy shuffles the minibatches).
 
 With all of it restored, a killed and resumed training equals an uninterrupted one bit for bit (a test
@@ -50,8 +52,32 @@ def capture(model) -> dict[str, Any]:
         "last_episode_starts": model._last_episode_starts,
         "last_original_obs": model._last_original_obs,
         "norm_returns": None if norm is None else norm.returns.copy(),
+        "last_lstm_states": _lstm_states(model),
         "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()},
     }
+
+
+def _lstm_states(model):
+    """RecurrentPPO's ``_last_lstm_states`` (an ``RNNStates`` of torch tensors), or None for other models."""
+    states = getattr(model, "_last_lstm_states", None)
+    if states is None:
+        return None
+    pi, vf = states
+    return type(states)(tuple(t.detach().clone() for t in pi), tuple(t.detach().clone() for t in vf))
+
+
+def _restore_lstm_states(model, states, path: Path) -> None:
+    if states is None:
+        return
+    current = getattr(model, "_last_lstm_states", None)
+    if current is None:
+        raise ValueError(f"{path} holds LSTM states but the model ({type(model).__name__}) has none")
+    want = tuple(current.pi[0].shape)
+    if tuple(states.pi[0].shape) != want:
+        raise ValueError(f"{path} holds LSTM states of shape {tuple(states.pi[0].shape)}, the model needs {want}")
+    device = current.pi[0].device
+    pi, vf = states
+    model._last_lstm_states = type(current)(tuple(t.to(device) for t in pi), tuple(t.to(device) for t in vf))
 
 
 def save(model, path: Path) -> None:
@@ -60,7 +86,8 @@ def save(model, path: Path) -> None:
 
 
 def restore(model, path: Path) -> bool:
-    """Put the envs, PPO's last observation and the RNGs back as they were; False if ``path`` is absent.
+    """Put the envs, PPO's last observation (and LSTM states) and the RNGs back as they were; False if ``path``
+    is absent.
 
     Call it after ``PPO.load`` (which consumes random numbers and discards the last observation).
     """
@@ -82,6 +109,8 @@ def restore(model, path: Path) -> bool:
     model._last_obs = state["last_obs"]
     model._last_episode_starts = state["last_episode_starts"]
     model._last_original_obs = state["last_original_obs"]
+    # .get: a checkpoint written before recurrent methods existed has no such entry (and needs none).
+    _restore_lstm_states(model, state.get("last_lstm_states"), path)
     norm = model.get_vec_normalize_env()
     if norm is not None and state["norm_returns"] is not None:
         norm.returns = state["norm_returns"].copy()

@@ -22,7 +22,15 @@ from jedp.methods import get_method
 from jedp.runs import folder
 from jedp.runs.config import TrainConfig
 
-__all__ = ["TrainConfig", "TrainingInterrupted", "make_env", "make_vec_env", "train", "validate_new_run"]
+__all__ = [
+    "TrainConfig",
+    "TrainingInterrupted",
+    "make_env",
+    "make_vec_env",
+    "method_hyperparams",
+    "train",
+    "validate_new_run",
+]
 
 
 def make_env(env_id: str, method: str, env_kwargs: dict[str, Any], jacobian: dict[str, Any]) -> gym.Env:
@@ -59,14 +67,21 @@ def _make_callbacks(hp: dict[str, Any]):
     return out
 
 
+def method_hyperparams(cfg: TrainConfig) -> dict[str, Any]:
+    """The run's hyperparameters (``cfg.hyperparams`` or ppo.yml) as its method trains with them (e.g.
+    Recurrent-PPO's LSTM policy); ``config.yaml`` records these."""
+    from jedp.train.hyperparams import load_hyperparams
+
+    return get_method(cfg.method).resolve_hyperparams(load_hyperparams(cfg.env_id, cfg.hyperparams))
+
+
 def validate_new_run(cfg: TrainConfig) -> None:
     """Every check a new run can fail, done before its folder exists (so a refused run leaves nothing)."""
     import jedp  # noqa: F401  (registers the ids)
     from jedp.envs.registration import check_env_id
-    from jedp.train.hyperparams import load_hyperparams
 
     check_env_id(cfg.env_id)
-    load_hyperparams(cfg.env_id, cfg.hyperparams)
+    method_hyperparams(cfg)
     out = Path(cfg.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {cfg.out} is a file, not a folder")
@@ -155,7 +170,8 @@ def _resume_model(run_dir: Path, cfg: TrainConfig, venv, ckpt: tuple[Path, dict]
     step = int(model.num_timesteps)
     kept = folder.truncate_episodes(run_dir / "episodes.csv", step)
     purged = folder.purge_tensorboard(run_dir / "tb", step)
-    how = "exact: envs, RNGs and PPO's last observation restored" if exact else "envs reset: no resume state"
+    lstm = " and LSTM states" if getattr(model, "_last_lstm_states", None) is not None else ""
+    how = f"exact: envs, RNGs and PPO's last observation{lstm} restored" if exact else "envs reset: no resume state"
     print(
         f"resuming {run_dir} from step {step} ({how}); kept {kept} episodes and {meta.get('wall_s', 0.0):.0f} s "
         f"of training, dropped {purged} TensorBoard records logged after the checkpoint"
@@ -203,7 +219,6 @@ def train(
     from stable_baselines3.common.callbacks import CallbackList
 
     from jedp.train.callbacks import Checkpoint, EpisodeLog, StepHook, StopRequest
-    from jedp.train.hyperparams import load_hyperparams
 
     _configure_torch()
     if resume is not None:
@@ -214,9 +229,9 @@ def train(
         ckpt = folder.latest_checkpoint(run_dir)
     else:
         validate_new_run(cfg)
-        run_dir = folder.create_run_dir(cfg, load_hyperparams(cfg.env_id, cfg.hyperparams), argv)
+        run_dir = folder.create_run_dir(cfg, method_hyperparams(cfg), argv)
         ckpt = None
-    hp = load_hyperparams(cfg.env_id, cfg.hyperparams)
+    hp = method_hyperparams(cfg)
     if on_start is not None:
         on_start(run_dir)
 
