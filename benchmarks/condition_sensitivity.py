@@ -4,7 +4,7 @@ The acceptance measures of the v1 anatomy issue, for one env (default ``JEDP/Sto
 with the same seeds and wave phases in every condition (targetlist_B, each target with ``--seeds`` seeds):
 
 1. **contact**: the share of RL steps of successful nominal episodes that end with a passive link touching
-   the wall (target >= 50 %);
+   the anatomy's wall: its patches (and the vessel's carina), not the rigid entry guide (target >= 50 %);
 2. **robot E reaches the tip**: median ||J(10k) - J(25k)||_F / ||J(15k)||_F of the drift-free tip Jacobian
    (probe minus a zero-action reference probe, from the same snapshot, contacts on) at the contact poses
    reached by replaying the same nominal actions at each E (target >= 0.2);
@@ -50,18 +50,29 @@ NON_ORACLE = ("fixed-jacobian", "jacobian-physical")
 DEPTHS_MM = (110.0, 150.0, 190.0)
 
 
-def passive_contact(base) -> bool:
-    """Whether a link of the passive shaft (not the bending section) touches a non-robot geom."""
+def wall_geoms(base) -> set[int]:
+    """The anatomy's own wall: its compliant patches and named rigid wall parts (the vessel's carina); not the
+    entry guide (oesophageal overtube, vascular sheath) the robot slides through."""
+    m = base.physics.model
+    bodies = {m.jnt_bodyid[m.joint(n).id] for n in base.physics.anatomy.patches.joint_names}
+    return {g for g in range(m.ngeom) if m.geom_bodyid[g] in bodies or m.geom(g).name == "carina"}
+
+
+def passive_contact(base, wall: set[int] | None = None) -> tuple[bool, bool]:
+    """Whether a link of the passive shaft (not the bending section) touches (the anatomy's wall, anything)."""
     phys = base.physics
     m, d = phys.model, phys.data
+    wall = wall_geoms(base) if wall is None else wall
     n_passive = base.robot_cfg.n_links - base.robot_cfg.n_bending_links
     passive = set(phys.link_bodies[:n_passive].tolist())
     robot = set(phys.link_bodies.tolist())
+    on_wall = on_any = False
     for c in d.contact[: d.ncon]:
-        b1, b2 = m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2]
-        if (b1 in passive and b2 not in robot) or (b2 in passive and b1 not in robot):
-            return True
-    return False
+        for ga, gb in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+            if m.geom_bodyid[ga] in passive and m.geom_bodyid[gb] not in robot:
+                on_any = True
+                on_wall |= gb in wall
+    return on_wall, on_any
 
 
 def tip_jacobian(base, delta: float = 0.05) -> np.ndarray:
@@ -91,17 +102,20 @@ def run_controller(env_id: str, kwargs: dict, controller: str, episodes: list[tu
         env = gym.make(env_id, target_list="B", **kwargs)
         policy = make_controller(controller, env)
     base = env.unwrapped
+    wall = wall_geoms(base)
     out = []
     for seed, target in episodes:
         obs, info = env.reset(seed=seed, options={"target_index": target})
         getattr(policy, "reset", lambda: None)()
-        actions, contact_steps, steps = [], 0, 0
+        actions, contact_steps, any_steps, steps = [], 0, 0, 0
         while True:
             a = policy(obs)
             actions.append(np.asarray(a, np.float32))
             obs, _, term, trunc, info = env.step(a)
             steps += 1
-            contact_steps += passive_contact(base)
+            on_wall, on_any = passive_contact(base, wall)
+            contact_steps += on_wall
+            any_steps += on_any
             if term or trunc:
                 break
         out.append(
@@ -112,6 +126,7 @@ def run_controller(env_id: str, kwargs: dict, controller: str, episodes: list[tu
                 "error_mm": float(info["distance_mm"]),
                 "steps": steps,
                 "passive_contact_share": contact_steps / steps,
+                "passive_any_contact_share": any_steps / steps,
                 "unstable": bool(info.get("sim_unstable", False)),
                 "actions": actions,
             }
@@ -133,7 +148,7 @@ def replay(env_id: str, kwargs: dict, episode: dict, jacobian_every: int = 0) ->
     for t, a in enumerate(episode["actions"]):
         _, _, term, trunc, _ = env.step(a)
         if jacobian_every and t % jacobian_every == 0:
-            jacs[t] = (tip_jacobian(base), passive_contact(base))
+            jacs[t] = (tip_jacobian(base), passive_contact(base)[0])
         if term:
             hit = True
             break
@@ -193,6 +208,7 @@ def main() -> None:
 
     # 1. Contact along successful nominal episodes.
     contact_share = float(np.mean([e["passive_contact_share"] for e in nominal_ok])) if nominal_ok else float("nan")
+    any_share = float(np.mean([e["passive_any_contact_share"] for e in nominal_ok])) if nominal_ok else float("nan")
 
     # 4. Open-loop replay in the changed conditions.
     replay_miss = {}
@@ -239,7 +255,7 @@ def main() -> None:
         unstable["trained run"] = {k: v["unstable"] for k, v in trained.items()}
     changed = [k for k in conditions if k != "nominal"]
     checks = {
-        "passive link in contact >= 50 % of steps (successful nominal episodes)": contact_share >= 0.5,
+        "passive link on the anatomy's wall >= 50 % of steps (successful nominal episodes)": contact_share >= 0.5,
         "median ||J(10k)-J(25k)|| / ||J(15k)|| >= 0.2 at contact poses": j_ratio >= 0.2,
         "tip peak-to-peak at x2 / half tissue differs from x1 by >= 3 mm": abs(ptp_diff) >= 3.0,
         "half tissue E changes the mean contact force by >= 20 %": force_change >= 0.2,
@@ -267,8 +283,10 @@ def main() -> None:
         "",
         "| check | measured | passes |",
         "|---|---|---|",
-        f"| contact: passive link touching at the end of an RL step | {100 * contact_share:.0f} % of steps | "
-        f"{'yes' if checks[next(iter(checks))] else 'no'} |",
+        f"| contact: passive link touching the anatomy's wall (patches, carina) at the end of an RL step "
+        f"| {100 * contact_share:.0f} % of steps | {'yes' if checks[next(iter(checks))] else 'no'} |",
+        f"| (for reference: passive link touching anything, the entry guide included) | {100 * any_share:.0f} % "
+        "of steps | |",
         f"| robot E: median drift-free tip-Jacobian change 10k vs 25k, over ||J(15k)|| ({len(ratios)} contact "
         f"poses) | {j_ratio:.2f} | {'yes' if j_ratio >= 0.2 else 'no'} |",
         f"| peristalsis: tip peak-to-peak over one period, x2 + half tissue minus x1 (depths "
@@ -303,6 +321,7 @@ def main() -> None:
         "env_id": env_id,
         "checks": checks,
         "contact_share": contact_share,
+        "any_contact_share": any_share,
         "jacobian_ratio_median": j_ratio,
         "jacobian_ratios": ratios,
         "ptp_mm": ptp,

@@ -36,6 +36,9 @@ class AnatomyEntry:
     """If set, targets sit on the mucosa: each is generated within this distance of a wall patch's surface
     with the anatomy moving, stored with that patch, and moves with it. None: targets fixed in space,
     generated with the anatomy still."""
+    min_target_motion_mm: float = 0.0
+    """Targets on the mucosa: least peak-to-peak motion of the target's patch under the free wall motion at
+    scale 1 (so that peristalsis moves every target by more than the success radius)."""
     targets_file: str | None = None
     """Target lists: a file name under ``jedp/data/targets/``, or an absolute path; None: explicit arrays only."""
     hyperparams: str | None = None

@@ -8,8 +8,8 @@ stiffness act on it through that contact.
 Geometry (world frame: the robot enters along +x through the cardia at the origin; z up), each number
 with its source (``../shared/notes/anatomy-facts.md`` collects them):
 
-- **cardia** (gastro-oesophageal junction): lumen radius 8 mm. Source: 7-17 mm diameter under 18-37
-  cmH2O (McMahon et al., AJP-GI 292:G377, 2007).
+- **cardia** (gastro-oesophageal junction): lumen radius 6 mm (12 mm diameter), so the 10 mm scope passes
+  it touching its wall. Source: 7-17 mm diameter under 18-37 cmH2O (McMahon et al., AJP-GI 292:G377, 2007).
 - **body**: lumen radius 20 mm, 70 mm straight. Source: a fasting volume of 182 +- 11 mL (Kuiken et al.,
   AJP 277:G1217, 1999) over a 184-226 mm long stomach (MRI) is a tube of ~17 mm radius.
 - **J-bend** (incisura): 150 deg about a 42 mm radius; the greater curvature outside, the lesser inside
@@ -20,9 +20,13 @@ with its source (``../shared/notes/anatomy-facts.md`` collects them):
   (MRI).
 - **wall**: 3 mm thick, E = 3000 Pa. Source: body 2.0 +- 0.4 mm, antrum 5.1 +- 1.6 mm (CT; Pickhardt &
   Asher, AJR 181:973, 2003); E as in the paper's SOFA scene.
-- **entry**: the body axis is 25 deg off the insertion axis, turned towards the lesser curvature: the
+- **entry**: the body axis is 45 deg off the insertion axis, turned towards the lesser curvature: the
   oesophagus meets the stomach at an angle (the angle of His), so the scope points at the greater
-  curvature, as in Cotton & Williams, *Practical Gastrointestinal Endoscopy*, ch. 4.
+  curvature and its shaft leans on it on the way, as in Cotton & Williams, *Practical Gastrointestinal
+  Endoscopy*, ch. 4. The angle itself is assumed (no stored source gives the oesophageal axis against the
+  body's). It was chosen by measurement: at 25 deg the shaft met the greater curvature only past ~90 mm of
+  insertion, and a passive link touched the stomach wall (not the oesophageal guide) in 23 % of the
+  resolved-rate controller's steps; at 45 deg with the 6 mm cardia, 59 %.
 
 The greater : lesser curvature ratio here is 1.7, not Gray's 4-5: the fundus dome, which makes most of
 that difference, is not modelled because the robot never reaches it ("model the wall only where the
@@ -64,7 +68,7 @@ class StomachV1Config:
     )
     """Wall tissue mechanics: patches of 6 mm radius (12 around leave gaps of ~2 mm in the body) that a
     pushing robot moves out by at most 4 mm, so that the robot's 5 mm tip cannot poke between them."""
-    entry_angle_deg: float = 25.0
+    entry_angle_deg: float = 45.0
     """Angle between the insertion axis (+x) and the body axis, the body turning towards +z (lesser side)."""
     body_length_mm: float = 70.0
     """Straight body from the cardia to the start of the J-bend."""
@@ -74,7 +78,7 @@ class StomachV1Config:
     """How far the J-bend turns the centreline."""
     antrum_length_mm: float = 40.0
     """Straight antrum after the bend."""
-    cardia_radius_mm: float = 8.0
+    cardia_radius_mm: float = 6.0
     """Lumen radius at the cardia."""
     body_radius_mm: float = 20.0
     """Lumen radius of the body and the bend."""
@@ -259,6 +263,8 @@ ENTRY = register_anatomy(
         scripted_actuation=scripted_actuation,
         min_target_separation_mm=7.0,
         targets_on_wall_mm=2.0,
+        # Peristalsis moves a free patch by 6 |cos angle| mm peak to peak: keep targets where it moves >= 4 mm.
+        min_target_motion_mm=4.0,
         targets_file="stomach_v1.json",
         hyperparams="JEDP/Stomach-v0",
         tissue_young_modulus=StomachV1Config().tissue.young_modulus,

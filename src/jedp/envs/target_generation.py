@@ -59,7 +59,7 @@ def generate_target_lists(anatomy: str, *, seed: int = TARGET_SEED, max_tries: i
         patch = None
         if on_wall:
             patch, gap_mm = nearest_patch(env.physics, tip)
-            if gap_mm > on_wall:
+            if gap_mm > on_wall or free_motion_mm(env.physics, patch) < entry.min_target_motion_mm:
                 continue
             # Stored at the patch's rest position; the env moves it with the patch.
             tip = (
@@ -102,6 +102,12 @@ def patch_axis_mm(physics, joint: str) -> np.ndarray:
     j = m.joint(joint).id
     body = m.jnt_bodyid[j]
     return physics.data.xmat[body].reshape(3, 3) @ m.jnt_axis[j] * 1e3
+
+
+def free_motion_mm(physics, joint: str) -> float:
+    """Peak-to-peak travel (mm) of a wall patch under the anatomy's sinusoidal wall motion, robot absent."""
+    column = physics.anatomy.wall_motion_basis_m()[:, physics.anatomy.patches.joint_names.index(joint)]
+    return 2e3 * float(np.linalg.norm(column))
 
 
 def nearest_patch(physics, point_mm: np.ndarray) -> tuple[str, float]:
