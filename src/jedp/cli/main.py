@@ -130,7 +130,13 @@ def cmd_train(args) -> int:
             checkpoint_every=args.checkpoint_every,
             checkpoint_every_s=args.checkpoint_every_s,
             env_kwargs=_env_kwargs(args),
-            jacobian={"delta": args.delta, "ridge": args.ridge, "mode": args.jacobian_mode, "features": args.features},
+            jacobian={
+                "delta": args.delta,
+                "ridge": args.ridge,
+                "mode": args.jacobian_mode,
+                "features": args.features,
+                **({"threshold_mm": args.threshold_mm} if args.threshold_mm is not None else {}),
+            },
             finetune_from=args.finetune,
             vec_env=args.vec_env,
             **kw,
@@ -219,6 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     from jedp.anatomies import ANATOMIES
     from jedp.controllers import CONTROLLERS
     from jedp.jacobian.estimator import DEFAULT_DELTA, DEFAULT_RIDGE
+    from jedp.jacobian.wrapper import DEFAULT_THRESHOLD_MM
     from jedp.methods import METHODS
 
     fmt = _DefaultsFormatter
@@ -249,13 +256,17 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", default=None, help="folder (default: the package's data/targets)")
     t.set_defaults(fn=cmd_targets)
 
-    tr = add("train", help="train PPO-RL (--method ppo) or JEDP-RL (--method jedp)")
+    tr = add(
+        "train", help="train a registered method: PPO-RL (--method ppo), JEDP-RL (--method jedp), baselines, ablations"
+    )
     _add_env_args(tr)
     tr.add_argument(
         "--method",
         choices=list(METHODS),
         default="jedp",
-        help="a registered method (jedp.methods): " + ", ".join(f"{m.name} = {m.label}" for m in METHODS.values()),
+        help="a registered method (jedp.methods): "
+        + "; ".join(f"{m.name} = {m.summary or m.label}" for m in METHODS.values())
+        + ". The JEDP flags below apply to every jedp* method",
     )
     tr.add_argument(
         "--steps",
@@ -293,7 +304,19 @@ def build_parser() -> argparse.ArgumentParser:
         default="physical",
         help="physical: probes run on the robot (the paper); snapshot: probes rewound (an oracle ablation)",
     )
-    tr.add_argument("--features", choices=["all", "tip"], default="all", help="J over all 15 obs or the tip only")
+    tr.add_argument(
+        "--features",
+        choices=["all", "tip"],
+        default="all",
+        help="J over every observation entry (15, or 18 for jedp-absolute) or the tip position only",
+    )
+    tr.add_argument(
+        "--threshold-mm",
+        type=float,
+        default=None,
+        help="jedp-adaptive: re-probe when J's prediction of the last step's tip motion misses by at least this "
+        f"many mm, else update J by Broyden's rule (default {DEFAULT_THRESHOLD_MM}; 0 probes every step)",
+    )
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.set_defaults(fn=cmd_train)
 

@@ -16,23 +16,10 @@ import numpy as np
 from jedp.controllers.base import register_controller
 from jedp.controllers.resolved_rate import _ResolvedRate
 from jedp.envs.layout import ACTION_LIMIT
+from jedp.jacobian.broyden import MIN_STEP_SQ, broyden_update  # noqa: F401  (re-exported: the controller's API)
 
-#: Below this squared norm (action units^2) an applied action carries no information: no Broyden update.
-MIN_STEP_SQ = 1e-8
 #: Floor (mm) of the observed displacement in the relative prediction error.
 EPS_MM = 0.05
-
-
-def broyden_update(jac: np.ndarray, dq: np.ndarray, dx: np.ndarray, alpha: float) -> np.ndarray:
-    """Rank-1 Broyden update ``J + alpha (dx - J dq) dq^T / (dq^T dq)``; J unchanged when dq is ~0.
-
-    ``jac`` is (d_x x d_q), ``dq`` the action applied (d_q), ``dx`` the displacement it caused (d_x).
-    """
-    dq = np.asarray(dq, np.float64)
-    norm_sq = float(dq @ dq)
-    if norm_sq < MIN_STEP_SQ:
-        return jac
-    return jac + alpha * np.outer(np.asarray(dx, np.float64) - jac @ dq, dq) / norm_sq
 
 
 @dataclass(frozen=True)

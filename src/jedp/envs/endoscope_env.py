@@ -13,7 +13,7 @@ import numpy as np
 from gymnasium import spaces
 
 from jedp.anatomies import get_anatomy
-from jedp.envs.layout import ACT_DIM, ACTION_LIMIT, OBS_LAYOUT
+from jedp.envs.layout import ACT_DIM, ACTION_LIMIT, OBS_LAYOUT, OBSERVATION_LAYOUTS
 from jedp.envs.targets import resolve_target_list, target_patches
 from jedp.sim import EndoscopePhysics, RobotConfig, SimConfig
 from jedp.sim.anatomy import Anatomy
@@ -23,6 +23,16 @@ OBS_NAMES = OBS_LAYOUT.names
 
 _OBS_HIGH = np.array([500.0] * 3 + [1e4] * 3 + [500.0] * 5 + [100.0] * 3 + [1.0], np.float32)
 _OBS_LOW = np.concatenate([-_OBS_HIGH[:6], np.zeros(5, np.float32), -_OBS_HIGH[11:14], [0.0]]).astype(np.float32)
+#: Bounds of the absolute tip and target positions (world mm; every anatomy lies well within +-1000 mm).
+_ABS_POS_MM = np.full(6, 1000.0, np.float32)
+#: ``observation`` option -> (low, high) of its ``observation_space``.
+_OBS_BOUNDS = {
+    "relative": (_OBS_LOW, _OBS_HIGH),
+    "absolute": (
+        np.concatenate([-_ABS_POS_MM, _OBS_LOW[3:]]).astype(np.float32),
+        np.concatenate([_ABS_POS_MM, _OBS_HIGH[3:]]).astype(np.float32),
+    ),
+}
 
 
 class EndoscopeEnv(gym.Env):
@@ -42,9 +52,10 @@ class EndoscopeEnv(gym.Env):
     cables form an antagonistic pair: the net pull of the pair bends the robot, the other cable is slack.
 
     ## Observation space
-    ``Box((15,), float32)`` in mm, mm/s and N, in this order. The tip position is measured from the target
-    (as an endoscopic camera that sees the target would): without it a policy could not tell which of
-    the 10 targets it is steering to. The absolute tip position is in ``info["tip_mm"]``.
+    ``observation="relative"`` (default): ``Box((15,), float32)`` in mm, mm/s and N, in this order. The tip
+    position is measured from the target (as an endoscopic camera that sees the target would): without it
+    a policy could not tell which of the 10 targets it is steering to. The absolute tip position is in
+    ``info["tip_mm"]``.
 
     | idx   | observation                                                        |
     |-------|--------------------------------------------------------------------|
@@ -53,6 +64,18 @@ class EndoscopeEnv(gym.Env):
     | 6-10  | previous actuation: commanded C1..C4 pulls and insertion depth (mm)|
     | 11-13 | net contact force on the robot (N)                                 |
     | 14    | contact flag (1 when any robot link touches the anatomy)           |
+
+    ``observation="absolute"`` (the paper's literal state, an ablation): ``Box((18,), float32)``, the
+    absolute tip position and the target's position in world coordinates (mm) in place of their
+    difference, then the same 12 entries (layout ``jedp.envs.layout.ABSOLUTE_OBS_LAYOUT``):
+
+    | idx   | observation                                                        |
+    |-------|--------------------------------------------------------------------|
+    | 0-2   | tip position (world, mm): ``info["tip_mm"]``                       |
+    | 3-5   | target position (world, mm): ``info["target_mm"]`` (moves with its wall patch) |
+    | 6-17  | entries 3-14 of the relative observation (velocity, actuation, contact) |
+
+    ``layout`` holds the env's layout. The controllers (``jedp.controllers``) read the relative one.
 
     ## Rewards (each term in ``info["reward_terms"]``)
     ``progress_weight * (d_prev - d)`` (dense progress, mm) ``- step_penalty``
@@ -87,6 +110,7 @@ class EndoscopeEnv(gym.Env):
     | ``tendon_gain_mm``  | 1.0       | cable pull per unit action                                |
     | ``insertion_gain_mm``| 2.5      | insertion per unit action                                 |
     | ``probe_period_s``  | 0.02      | duration of one exploratory probe (``probe``)             |
+    | ``observation``     | ``"relative"`` | ``"relative"`` (15-D, tip - target) or ``"absolute"`` (18-D: tip, target) |
     | ``render_mode``     | None      | ``"rgb_array"`` or ``"human"``                            |
     """
 
@@ -94,6 +118,8 @@ class EndoscopeEnv(gym.Env):
     # Class-level defaults: an env pickled before these existed (exact training resume) still steps.
     path_per_decision_mm: float = 0.0
     _decision_tip_mm: np.ndarray | None = None
+    observation_mode: str = "relative"
+    _obs_low, _obs_high = _OBS_BOUNDS["relative"]
 
     def __init__(
         self,
@@ -108,6 +134,7 @@ class EndoscopeEnv(gym.Env):
         tendon_gain_mm: float = 1.0,
         insertion_gain_mm: float = 2.5,
         probe_period_s: float = 0.02,
+        observation: str = "relative",
         success_radius_mm: float = 3.0,
         progress_weight: float = 1.0,
         step_penalty: float = 0.05,
@@ -121,6 +148,11 @@ class EndoscopeEnv(gym.Env):
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        if not isinstance(observation, str) or observation not in OBSERVATION_LAYOUTS:
+            raise ValueError(
+                f"observation must be one of {tuple(OBSERVATION_LAYOUTS)} (tip - target, 15-D; or the absolute tip "
+                f"and target positions, 18-D), got {observation!r}"
+            )
         for name, value in (
             ("tendon_gain_mm", tendon_gain_mm),
             ("insertion_gain_mm", insertion_gain_mm),
@@ -137,7 +169,9 @@ class EndoscopeEnv(gym.Env):
         }
         self.robot_cfg = replace(robot, **overrides)
         self.physics = EndoscopePhysics(self.robot_cfg, anatomy, sim)
-        self.layout = OBS_LAYOUT
+        self.observation_mode = observation
+        self.layout = OBSERVATION_LAYOUTS[observation]
+        self._obs_low, self._obs_high = _OBS_BOUNDS[observation]
         self.target_positions_mm, self.target_branches = resolve_target_list(target_list, targets_file)
         # A target on the mucosa moves with its wall patch: (qpos address, mm of motion per m of travel).
         self._target_anchors = [self._patch_anchor(p) for p in target_patches(target_list, targets_file)]
@@ -152,7 +186,7 @@ class EndoscopeEnv(gym.Env):
             "success": success_bonus,
         }
         self.action_space = spaces.Box(-ACTION_LIMIT, ACTION_LIMIT, (ACT_DIM,), np.float32)
-        self.observation_space = spaces.Box(_OBS_LOW, _OBS_HIGH, dtype=np.float32)
+        self.observation_space = spaces.Box(self._obs_low, self._obs_high, dtype=np.float32)
         self.render_mode = render_mode
         self._render_size = (height, width)
         self._camera = camera
@@ -164,7 +198,7 @@ class EndoscopeEnv(gym.Env):
         self._target = self.target_positions_mm[0]
         self._anchor = self._target_anchors[0]
         self._distance = 0.0
-        self._last_obs = np.zeros(OBS_DIM, np.float32)
+        self._last_obs = np.zeros(self.layout.dim, np.float32)
         self.probe_path_mm = 0.0
         self.path_per_decision_mm = 0.0
         self._decision_tip_mm = None
@@ -340,18 +374,24 @@ class EndoscopeEnv(gym.Env):
 
     def _observe(self) -> np.ndarray:
         p = self.physics
-        obs = np.empty(OBS_DIM, np.float32)
+        obs = np.empty(self.layout.dim, np.float32)
         if self._anchor is not None:
             self._update_target()
-        obs[0:3] = p.tip_pos_mm - self._target
-        obs[3:6] = p.tip_vel_mm_s
-        obs[6:10] = p.pulls_mm
-        obs[10] = p.insertion_mm
-        obs[11:14] = p.contact_force_n
-        obs[14] = 1.0 if p.in_contact else 0.0
+        if self.observation_mode == "absolute":
+            obs[0:3] = p.tip_pos_mm
+            obs[3:6] = self._target
+            k = 6
+        else:
+            obs[0:3] = p.tip_pos_mm - self._target
+            k = 3
+        obs[k : k + 3] = p.tip_vel_mm_s
+        obs[k + 3 : k + 7] = p.pulls_mm
+        obs[k + 7] = p.insertion_mm
+        obs[k + 8 : k + 11] = p.contact_force_n
+        obs[k + 11] = 1.0 if p.in_contact else 0.0
         if not np.isfinite(obs).all():
             np.nan_to_num(obs, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
-        np.clip(obs, _OBS_LOW, _OBS_HIGH, out=obs)
+        np.clip(obs, self._obs_low, self._obs_high, out=obs)
         self._last_obs = obs
         return obs.copy()
 

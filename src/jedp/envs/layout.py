@@ -46,6 +46,17 @@ OBS_LAYOUT = ObservationLayout(
         ("contact_flag", ("contact_flag",)),
     )
 )
+#: The paper-literal 18-D state (``EndoscopeEnv(observation="absolute")``): the absolute tip position and the
+#: target's position in world coordinates, then the same 12 entries as ``OBS_LAYOUT``.
+ABSOLUTE_OBS_LAYOUT = ObservationLayout(
+    (
+        ("tip", ("tip_x_mm", "tip_y_mm", "tip_z_mm")),
+        ("target", ("target_x_mm", "target_y_mm", "target_z_mm")),
+        *OBS_LAYOUT.groups[1:],
+    )
+)
+#: ``EndoscopeEnv``'s ``observation`` option -> its layout (``"relative"``, the default, is ``OBS_LAYOUT``).
+OBSERVATION_LAYOUTS = {"relative": OBS_LAYOUT, "absolute": ABSOLUTE_OBS_LAYOUT}
 #: The contact entries (force and flag), which collision-free probes cannot observe.
 CONTACT_GROUPS = ("contact_force", "contact_flag")
 

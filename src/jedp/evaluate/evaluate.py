@@ -69,7 +69,7 @@ def make_eval_env(run_dir: str | Path, env_id: str | None = None, **env_kwargs: 
     env_id = env_id or cfg.env_id
     kwargs = {k: v for k, v in cfg.env_kwargs.items() if k != "target_list"}
     kwargs.update({k: v for k, v in env_kwargs.items() if v is not None})
-    env = get_method(cfg.method).wrap(gym.make(env_id, **kwargs), cfg.jacobian)
+    env = get_method(cfg.method).make_env(env_id, kwargs, cfg.jacobian)
     return env, {"method": cfg.method, "env_id": env_id, "env_kwargs": kwargs, "train_env_id": cfg.env_id}
 
 

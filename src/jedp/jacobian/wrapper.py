@@ -35,6 +35,55 @@ command below the limit. ``d_actions`` holds the latest probe matrix (``delta I`
 flipped), which the estimator is given. (In a range narrower than one probe, the probe goes the roomier
 way and its column is the move the clip allows.)
 
+Drift correction (``drift_correction=True``; default False: the paper's probes, bit for bit)
+------------------------------------------------------------------------------------------
+While the probes run, the body does not stand still: the anatomy moves (peristalsis, pulsation) and the
+robot is still ringing from the last step's command change. A probe's ``dO`` is then its action's effect
+plus this ongoing motion, and the motion lands in J as if the DOF had caused it. With drift correction
+the probing starts with one zero-action reference probe of the same duration (same collision setting);
+its observation change, the drift over one probe period, is subtracted from every probe's ``dO``, so J
+is the actions' effect, to the extent that the drift stays the same over the next probes. In physical
+mode the reference probe runs on the robot (one more probe period of simulated time and tip path, so
+``probe_path_mm`` grows by it; the return move is unchanged: the reference commands nothing). In
+snapshot mode it runs from the saved state like every probe, so each ``dO`` is exactly the change the
+action makes against the same instant's unperturbed motion: snapshot mode with drift correction is the
+drift-free oracle J (a finite difference at a frozen instant); plain snapshot mode is not drift-free.
+``last_drift`` holds the latest reference change (over the J features; zeros while off).
+
+The reference assumes the drift over the next probes is the drift over the reference probe. It is for
+a steady motion: with a target gliding at constant speed in front of the resting robot the corrected J is
+the drift-free one (``tests/test_ablations.py``). It is not for a decaying one. Measured (tip J,
+Frobenius distance to the oracle at the same states, 6 decisions at rest): in ``JEDP/Stomach-v1`` with a
+free robot (its former 25 deg / 8 mm-cardia entry) plain 0.67-0.75, corrected 0.26; the remainder is
+the sequential probes' own dynamics, 0.17 in the motionless ``JEDP/Stomach-v0``, where the correction
+changes nothing. With the shaft leaning on the wall (the 45 deg / 6 mm-cardia entry) the contact makes
+the motion uneven and the correction does harm (plain 2.1, corrected 2.8 for two of three seeds; 0.47
+and 0.23 for the third, whose robot was free), as it does right after moves, where the robot's decaying
+response to its new command dominates (12 random actions in the free v1: plain 0.80, corrected 1.46).
+
+Adaptive exploration (``exploration="adaptive"``; default ``"every_step"``: probe at every decision)
+------------------------------------------------------------------------------------------------
+The paper's future work: probe only when the current J stops predicting the robot. At each decision after
+the episode's first, the tip motion of the step just taken (the observation's tip entries, from the
+previous decision's observation) is predicted as ``da^T J_tip`` from the step's applied action change
+``da`` (the change of the commanded actuation divided by the gains: the action after the box and
+actuator-range clips, in action units). If the prediction missed the observed motion by at least
+``threshold_mm`` (Euclidean, mm), the wrapper probes as usual; otherwise it does not probe and updates J
+by Broyden's rule (:func:`jedp.jacobian.broyden.broyden_update`, step ``broyden_alpha``) from ``da`` and
+the observed change of every J feature (the tip only for ``features="tip"``, all 15 / 18 rows for
+``"all"``). ``threshold_mm=0`` probes at every decision: observations, rewards and physics are exactly
+the every-step wrapper's. The first decision of an episode, and the one after a failed probing, always
+probe.
+
+The ridge shrinks the estimated J (by ``delta^2 / (delta^2 + ridge)``, 0.2 at the defaults), so the
+estimate itself under-predicts a move. Prediction and update therefore use the unshrunk least-squares
+Jacobian of the same probes (``dA^T`` solved for ``dO``: what the probes measured per action unit); the
+observation carries the ridge estimate those probes would have given had the robot moved as that
+Jacobian says (``estimate_jacobian(dA, dA^T J_ls)``), so J keeps one scale whether it was probed or
+updated. ``info["probed"]`` says whether this decision probed (always True for ``"every_step"``),
+``info["probe_share"]`` the share of the episode's decisions that did, and ``info["prediction_miss_mm"]``
+the last miss (NaN where there was none to compute); ``probe_path_mm`` only grows by real probes.
+
 Features
 --------
 ``all`` (paper): J over the full 15-D observation -> 5 x 15 = 75 values (90-D augmented observation).
@@ -42,6 +91,17 @@ Features
 
 During a collision-free probe no contact is computed, so the probe observation's contact entries are
 held at their pre-probe values (they would otherwise read zero and fake a large dO).
+
+Observation layouts
+-------------------
+The wrapper reads the env's layout (``env.unwrapped.layout``): the default relative one (tip - target),
+or the absolute one (``EndoscopeEnv(observation="absolute")``, 18-D: tip, target, then the rest), where
+``all`` gives 5 x 18 = 90 values (108-D) and ``tip`` J over the absolute tip position. J over the
+relative tip is J over the absolute tip minus J over the target: the two are the same where the target
+does not move during the probes (the fixed targets of the v0 anatomies). A target on the wall (the v1
+anatomies) moves with its patch, by peristalsis (drift, which drift correction
+removes from both) and where the robot pushes that patch; ``all`` over the absolute layout keeps that
+motion apart in the target rows.
 """
 
 from __future__ import annotations
@@ -53,11 +113,20 @@ import numpy as np
 from gymnasium import spaces
 
 from jedp.envs.layout import ACT_DIM, ACTION_LIMIT, CONTACT_GROUPS, OBS_LAYOUT, ObservationLayout
+from jedp.jacobian.broyden import broyden_update
 from jedp.jacobian.estimator import DEFAULT_DELTA, DEFAULT_RIDGE, estimate_jacobian
 
 #: Which observation entries J is estimated over: every entry (the paper) or the tip position only.
 FEATURES = ("all", "tip")
 MODES = ("physical", "snapshot")
+#: When to probe: at every decision (the paper), or only when J stops predicting the tip (see the module doc).
+EXPLORATIONS = ("every_step", "adaptive")
+#: Default miss (mm) of the predicted tip motion at which adaptive exploration probes again (the choice of
+#: 0.5 mm is justified where ``jedp-adaptive`` is registered, ``jedp.methods.registry``).
+DEFAULT_THRESHOLD_MM = 0.5
+#: Broyden step of the adaptive update: half of the latest miss corrected per step (as the model-less
+#: controller's default), which damps the peristaltic drift that the step's observed motion contains.
+DEFAULT_BROYDEN_ALPHA = 0.5
 J_LIMIT = 1e6
 
 
@@ -89,6 +158,10 @@ class JacobianExploration(
         mode: str = "physical",
         features: str = "all",
         probe_contacts: bool | str = "auto",
+        drift_correction: bool = False,
+        exploration: str = "every_step",
+        threshold_mm: float = DEFAULT_THRESHOLD_MM,
+        broyden_alpha: float = DEFAULT_BROYDEN_ALPHA,
     ) -> None:
         gym.Wrapper.__init__(self, env)
         if mode not in MODES:
@@ -99,6 +172,14 @@ class JacobianExploration(
             raise ValueError(f"probe_contacts must be True, False or 'auto', got {probe_contacts!r}")
         if not (np.isfinite(delta) and 0 < delta <= ACTION_LIMIT):
             raise ValueError(f"delta must lie in (0, {ACTION_LIMIT}] (the action box), got {delta!r}")
+        if drift_correction not in (True, False):
+            raise ValueError(f"drift_correction must be True or False, got {drift_correction!r}")
+        if exploration not in EXPLORATIONS:
+            raise ValueError(f"exploration must be one of {EXPLORATIONS}, got {exploration!r}")
+        if not (np.isfinite(threshold_mm) and threshold_mm >= 0):
+            raise ValueError(f"threshold_mm must be finite and >= 0, got {threshold_mm!r}")
+        if not (np.isfinite(broyden_alpha) and 0 < broyden_alpha <= 1):
+            raise ValueError(f"broyden_alpha must lie in (0, 1], got {broyden_alpha!r}")
         base = env.observation_space
         layout = getattr(env.unwrapped, "layout", OBS_LAYOUT)
         if not isinstance(base, spaces.Box) or base.shape != (layout.dim,):
@@ -108,11 +189,27 @@ class JacobianExploration(
         self.mode = mode
         self.features = features
         self.probe_contacts = probe_contacts
+        self.drift_correction = bool(drift_correction)
+        self.exploration = exploration
+        self.threshold_mm = float(threshold_mm)
+        self.broyden_alpha = float(broyden_alpha)
         # Recorded after validation, with the values the wrapper uses, so that the spec rebuilds it exactly.
         gym.utils.RecordConstructorArgs.__init__(
-            self, delta=self.delta, ridge=self.ridge, mode=mode, features=features, probe_contacts=probe_contacts
+            self,
+            delta=self.delta,
+            ridge=self.ridge,
+            mode=mode,
+            features=features,
+            probe_contacts=probe_contacts,
+            drift_correction=self.drift_correction,
+            exploration=exploration,
+            threshold_mm=self.threshold_mm,
+            broyden_alpha=self.broyden_alpha,
         )
         self._feat = feature_slice(features, layout)
+        # The tip rows within the J features (the adaptive prediction's rows).
+        tip = layout.slice("tip")
+        self._tip = slice(tip.start - self._feat.start, tip.stop - self._feat.start)
         self._contact = contact_slice(layout)
         self.d_a = env.action_space.shape[0]
         self.d_f = self._feat.stop - self._feat.start
@@ -126,25 +223,60 @@ class JacobianExploration(
             dtype=np.float32,
         )
         self.last_jacobian = np.zeros((self.d_a, self.d_f), np.float32)
+        self.last_drift = np.zeros(self.d_f)
         self._contacts_now = False
+        self._reset_adaptive()
+
+    # Defaults for a wrapper pickled before these existed (exact training resume): the plain wrapper.
+    drift_correction = False
+    exploration = "every_step"
+    threshold_mm = DEFAULT_THRESHOLD_MM
+    broyden_alpha = DEFAULT_BROYDEN_ALPHA
+    last_miss_mm = float("nan")
+    decisions = 0
+    probings = 0
+    #: The unshrunk (least-squares) J that adaptive exploration predicts with and updates; None: probe next.
+    _j_ls: np.ndarray | None = None
+    #: The latest decision's observation (float64) and commanded actuation (mm): where the next step starts.
+    _decision_obs: np.ndarray | None = None
+    _decision_cmd: np.ndarray | None = None
+
+    def _reset_adaptive(self) -> None:
+        self._j_ls = None
+        self._decision_obs = None
+        self._decision_cmd = None
+        self.last_miss_mm = float("nan")
+        self.decisions = 0
+        self.probings = 0
 
     # ------------------------------------------------------------------ gym API
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
+        self._reset_adaptive()
         aug, _ = self._augment(obs)
         info = dict(info)
         base = self.env.unwrapped
         info["probe_path_mm"] = base.probe_path_mm
         info["path_per_decision_mm"] = base.path_per_decision_mm
+        self._decide(aug, info, probed=True)
         return aug, info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         if info.get("sim_unstable"):
+            self._j_ls = None
+            info = dict(info)
+            info["probed"] = False
+            info["probe_share"] = self.probings / max(self.decisions, 1)
+            info["prediction_miss_mm"] = float("nan")
             return self._pack(obs, np.zeros_like(self.last_jacobian)), reward, terminated, truncated, info
-        aug, ok = self._augment(obs)
+        if self._broyden_step(obs):
+            aug, ok, probed = self._pack(obs, self.last_jacobian), True, False
+        else:
+            (aug, ok), probed = self._augment(obs), True
         info = dict(info)
         base = self.env.unwrapped
+        self._decide(aug, info, probed)
         info["probe_path_mm"] = base.probe_path_mm
         info["path_length_mm"] = base.physics.tip_path_mm
         info["path_per_decision_mm"] = base.path_per_decision_mm  # probes are not decisions: unchanged by them
@@ -153,6 +285,37 @@ class JacobianExploration(
             info["unstable_reason"] = base.physics.unstable_reason
             truncated = True
         return aug, reward, terminated, truncated, info
+
+    # ------------------------------------------------------------------ adaptive exploration
+    def _decide(self, aug: np.ndarray, info: dict, probed: bool) -> None:
+        """Book a decision: remember its observation and command (the next step's start), report it."""
+        self.decisions += 1
+        self.probings += int(probed)
+        self._decision_obs = aug[: self.env.unwrapped.layout.dim].astype(np.float64)
+        self._decision_cmd = self.env.unwrapped.physics.actuation_mm.copy()
+        info["probed"] = bool(probed)
+        info["probe_share"] = self.probings / self.decisions
+        info["prediction_miss_mm"] = self.last_miss_mm
+
+    def _broyden_step(self, obs: np.ndarray) -> bool:
+        """Adaptive exploration: predict the last step's tip motion with J; when it missed by less than
+        ``threshold_mm``, update J by Broyden's rule and return True (no probing this decision)."""
+        self.last_miss_mm = float("nan")
+        if self.exploration != "adaptive" or self._j_ls is None or self._decision_obs is None:
+            return False
+        base = self.env.unwrapped
+        # The action the step applied: the command's change (after both clips), in action units.
+        d_a = (base.physics.actuation_mm - self._decision_cmd) / base.action_gains_mm
+        d_o = obs[self._feat].astype(np.float64) - self._decision_obs[self._feat]
+        miss = float(np.linalg.norm(d_o[self._tip] - d_a @ self._j_ls[:, self._tip]))
+        self.last_miss_mm = miss
+        if not miss < self.threshold_mm:  # threshold 0 (or a NaN miss): probe
+            return False
+        # J maps actions to changes as do = da^T J, i.e. J^T is broyden_update's (d_x x d_q) Jacobian.
+        self._j_ls = broyden_update(self._j_ls.T, d_a, d_o, self.broyden_alpha).T
+        jac = estimate_jacobian(self.d_actions, self.d_actions.T @ self._j_ls, self.ridge)
+        self.last_jacobian = np.clip(jac, -J_LIMIT, J_LIMIT).astype(np.float32)
+        return True
 
     # ------------------------------------------------------------------ probes
     def probe_actions(self) -> np.ndarray:
@@ -190,23 +353,39 @@ class JacobianExploration(
         if contacts == "auto":
             contacts = bool(base.physics.in_contact) or base.physics.anatomy.exerts_link_forces
         self._contacts_now = contacts
+        drift = np.zeros(self.d_f)
         if self.mode == "snapshot":
             snap = base.save_state()
             ref = obs.astype(np.float64)
+            if self.drift_correction:  # the unperturbed motion over one probe period, from the same state
+                o, ok = base.probe(np.zeros(n), contacts=contacts)
+                drift = self._hold_contact(o, ref)[self._feat] - ref[self._feat]
+                base.restore_state(snap)
+                if not ok:
+                    return d_obs, obs, False
+            self.last_drift = drift
             for i in range(n):
                 o, ok = base.probe(probes[:, i], contacts=contacts)
-                d_obs[i] = self._hold_contact(o, ref)[self._feat] - ref[self._feat]
+                d_obs[i] = self._hold_contact(o, ref)[self._feat] - ref[self._feat] - drift
                 base.restore_state(snap)
                 if not ok:
                     break
             return d_obs, obs, ok
         prev = obs.astype(np.float64)
+        if self.drift_correction:  # the reference probe: commands nothing, observes the ongoing motion
+            o, ok = base.probe(np.zeros(n), contacts=contacts)
+            if not ok:
+                return d_obs, prev.astype(np.float32), False
+            o = self._hold_contact(o, prev)
+            drift = o[self._feat] - prev[self._feat]
+            prev = o
+        self.last_drift = drift
         for i in range(n):
             o, ok = base.probe(probes[:, i], contacts=contacts)
             if not ok:
                 return d_obs, prev.astype(np.float32), False
             o = self._hold_contact(o, prev)
-            d_obs[i] = o[self._feat] - prev[self._feat]
+            d_obs[i] = o[self._feat] - prev[self._feat] - drift
             prev = o
         # Minus exactly what was applied (every probe stayed in range): the policy's command, to rounding.
         after, ok = base.probe(-probes.sum(axis=1), contacts=contacts)
@@ -223,8 +402,11 @@ class JacobianExploration(
         if ok:
             jac = estimate_jacobian(self.d_actions, d_obs, self.ridge)
             self.last_jacobian = np.clip(jac, -J_LIMIT, J_LIMIT).astype(np.float32)
+            if self.exploration == "adaptive":  # what the probes measured per action unit (no ridge)
+                self._j_ls = np.linalg.lstsq(self.d_actions.T, d_obs, rcond=None)[0]
         else:
             self.last_jacobian = np.zeros((self.d_a, self.d_f), np.float32)
+            self._j_ls = None
         return self._pack(current, self.last_jacobian), ok
 
     def _pack(self, obs: np.ndarray, jac: np.ndarray) -> np.ndarray:
@@ -241,6 +423,11 @@ def describe(env: gym.Env) -> dict[str, Any]:
     """The wrapper settings found in an env stack (empty when it is not wrapped)."""
     while isinstance(env, gym.Wrapper):
         if isinstance(env, JacobianExploration):
-            return {"delta": env.delta, "ridge": env.ridge, "mode": env.mode, "features": env.features}
+            out = {"delta": env.delta, "ridge": env.ridge, "mode": env.mode, "features": env.features}
+            if env.drift_correction:
+                out["drift_correction"] = True
+            if env.exploration != "every_step":
+                out.update(exploration=env.exploration, threshold_mm=env.threshold_mm)
+            return out
         env = env.env
     return {}

@@ -1,7 +1,9 @@
-"""The method registry: the paper's PPO-RL and JEDP-RL, and the FrameStack-PPO and Recurrent-PPO baselines."""
+"""The method registry: the paper's PPO-RL and JEDP-RL, the FrameStack-PPO and Recurrent-PPO baselines, and the
+JEDP ablations (drift-corrected J, adaptive exploration, the paper-literal absolute observation)."""
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -9,8 +11,8 @@ from typing import Any
 
 import gymnasium as gym
 
-from jedp.envs.layout import OBS_LAYOUT
-from jedp.jacobian.wrapper import JacobianExploration, augmented_dim
+from jedp.envs.layout import ABSOLUTE_OBS_LAYOUT, OBS_LAYOUT
+from jedp.jacobian.wrapper import DEFAULT_THRESHOLD_MM, JacobianExploration, augmented_dim
 from jedp.methods.framestack import FRAME_STACK, StackedObservations
 
 
@@ -25,7 +27,9 @@ class Method:
     color: str
     """Matplotlib colour in figures."""
     wrap: Callable[[gym.Env, Mapping[str, Any]], gym.Env]
-    """Wraps a base env for this method, given the run's method settings (``TrainConfig.jacobian``)."""
+    """Wraps a base env (a fresh ``gym.make``) for this method, given the run's method settings
+    (``TrainConfig.jacobian``). A method with ``env_kwargs`` makes the env again with them when the base env
+    was made without (so every caller's ``wrap(gym.make(...))`` gets the method's env)."""
     observation_dim: Callable[[Mapping[str, Any]], int]
     """Size of the observation the policy sees, given the method settings."""
     observation_flags: Callable[[Mapping[str, Any]], str]
@@ -43,6 +47,22 @@ class Method:
     recurrent: bool = False
     """The policy carries a hidden state through an episode: ``predict`` takes ``state`` and ``episode_start``,
     and the exact-resume state holds the LSTM states."""
+    summary: str = ""
+    """One line on what the method is (``jedp train --method``'s help)."""
+    env_kwargs: tuple[tuple[str, Any], ...] = ()
+    """Keyword arguments of ``gym.make`` that the method's env needs, over the run's ``env_kwargs`` (e.g. the
+    absolute observation, ``("observation", "absolute")``); :meth:`make_env` passes them."""
+
+    def make_env(self, env_id: str, env_kwargs: Mapping[str, Any], settings: Mapping[str, Any]) -> gym.Env:
+        """``gym.make(env_id, **env_kwargs)`` with the method's own ``env_kwargs``, wrapped for the method (one
+        env built; ``wrap(gym.make(...))`` gives the same env, building it twice when the method has
+        ``env_kwargs``). A run's ``env_kwargs`` that contradict the method's raise ``ValueError``."""
+        kwargs = dict(env_kwargs)
+        for key, value in self.env_kwargs:
+            if key in kwargs and kwargs[key] != value:
+                raise ValueError(f"--method {self.name} makes its env with {key}={value!r}, got {key}={kwargs[key]!r}")
+            kwargs[key] = value
+        return self.wrap(gym.make(env_id, **kwargs), settings)
 
     def resolve_hyperparams(self, hp: Mapping[str, Any]) -> dict[str, Any]:
         """The shared hyperparameters (``jedp.train.hyperparams.load_hyperparams``) as this method trains with
@@ -96,8 +116,51 @@ def default_study_methods() -> tuple[str, ...]:
     return tuple(name for name, m in METHODS.items() if m.in_default_study)
 
 
-def _jedp_wrap(env: gym.Env, settings: Mapping[str, Any]) -> gym.Env:
-    return JacobianExploration(env, **settings)
+def _observation_of(env: gym.Env) -> str:
+    return getattr(env.unwrapped, "observation_mode", "relative")
+
+
+def _relative(env: gym.Env, method: str) -> gym.Env:
+    """``env`` itself, refused when it was made with another observation than the relative one."""
+    if _observation_of(env) != "relative":
+        raise ValueError(
+            f"--method {method} reads the relative (tip - target) observation, but the env was made with "
+            f"observation={_observation_of(env)!r}: use --method ppo-absolute or jedp-absolute"
+        )
+    return env
+
+
+def _remade(env: gym.Env, kwargs: Mapping[str, Any]) -> gym.Env:
+    """``env`` when its ``gym.make`` arguments already include ``kwargs``; otherwise it is closed and made
+    again from its spec with them (same id, arguments and wrappers). Called on a fresh env, before reset."""
+    spec = env.spec
+    if spec is None:
+        raise ValueError(f"cannot remake an env without a spec: make it with {dict(kwargs)}")
+    if all(k in spec.kwargs and spec.kwargs[k] == v for k, v in kwargs.items()):
+        return env
+    env.close()
+    return gym.make(dataclasses.replace(spec, kwargs={**spec.kwargs, **kwargs}))
+
+
+def _jacobian(**fixed: Any) -> Callable[[gym.Env, Mapping[str, Any]], gym.Env]:
+    """A JEDP wrap: ``JacobianExploration(env, **settings)`` with the method's own ``fixed`` arguments, which
+    settings may repeat but not contradict."""
+
+    def wrap(env: gym.Env, settings: Mapping[str, Any]) -> gym.Env:
+        for key, value in fixed.items():
+            if key in settings and settings[key] != value:
+                raise ValueError(f"this method sets {key}={value!r}; its settings say {key}={settings[key]!r}")
+        return JacobianExploration(env, **{**settings, **fixed})
+
+    return wrap
+
+
+_jedp_wrap = _jacobian()
+_ABSOLUTE = (("observation", "absolute"),)
+
+
+def _jedp_flags(method: str) -> Callable[[Mapping[str, Any]], str]:
+    return lambda settings: f"--method {method} --features {settings.get('features', 'all')}"
 
 
 register(
@@ -105,7 +168,8 @@ register(
         name="ppo",
         label="PPO-RL",
         color="tab:blue",
-        wrap=lambda env, settings: env,
+        summary="the paper's PPO-RL: PPO on the 15-D observation",
+        wrap=lambda env, settings: _relative(env, "ppo"),
         observation_dim=lambda settings: OBS_LAYOUT.dim,
         observation_flags=lambda settings: "--method ppo",
     )
@@ -115,9 +179,10 @@ register(
         name="jedp",
         label="JEDP-RL",
         color="tab:red",
-        wrap=_jedp_wrap,
+        summary="the paper's JEDP-RL: PPO on the observation plus vec(J), J probed before every decision",
+        wrap=lambda env, settings: _jedp_wrap(_relative(env, "jedp"), settings),
         observation_dim=lambda settings: augmented_dim(settings.get("features", "all")),
-        observation_flags=lambda settings: f"--method jedp --features {settings.get('features', 'all')}",
+        observation_flags=_jedp_flags("jedp"),
         settings_keys=("features",),
     )
 )
@@ -131,7 +196,8 @@ register(
         name="framestack-ppo",
         label="FrameStack-PPO",
         color="tab:green",
-        wrap=lambda env, settings: StackedObservations(env, FRAME_STACK),
+        summary="baseline: PPO on the last 4 observations stacked (60-D)",
+        wrap=lambda env, settings: StackedObservations(_relative(env, "framestack-ppo"), FRAME_STACK),
         observation_dim=lambda settings: FRAME_STACK * OBS_LAYOUT.dim,
         observation_flags=lambda settings: "--method framestack-ppo",
         in_default_study=False,
@@ -142,7 +208,8 @@ register(
         name="recurrent-ppo",
         label="Recurrent-PPO",
         color="tab:purple",
-        wrap=lambda env, settings: env,
+        summary="baseline: PPO with an LSTM policy (sb3-contrib's RecurrentPPO) on the 15-D observation",
+        wrap=lambda env, settings: _relative(env, "recurrent-ppo"),
         observation_dim=lambda settings: OBS_LAYOUT.dim,
         observation_flags=lambda settings: "--method recurrent-ppo",
         algorithm="sb3_contrib.RecurrentPPO",
@@ -152,5 +219,81 @@ register(
         policy="MlpLstmPolicy",
         policy_kwargs=(("lstm_hidden_size", 256), ("n_lstm_layers", 1), ("enable_critic_lstm", True)),
         recurrent=True,
+    )
+)
+
+
+# ---------------------------------------------------------------------------------------------- ablations
+# JEDP ablations (the baselines issue), all with the paper's PPO hyperparameters and out of the default study.
+# The method settings (TrainConfig.jacobian: delta, ridge, mode, features, ...) apply to each JEDP variant as
+# to jedp; what makes the variant is fixed by it (see JacobianExploration's module doc for the mechanics).
+_drift_wrap = _jacobian(drift_correction=True)
+_adaptive_wrap = _jacobian(exploration="adaptive")
+
+
+def _adaptive(env: gym.Env, settings: Mapping[str, Any]) -> gym.Env:
+    # threshold_mm from the settings (jedp train --threshold-mm), else the wrapper's default, 0.5 mm. Measured
+    # with uniform random actions (4 episodes, seeds 0-3): on JEDP/Stomach-v0 a step moves the tip by ~1 mm
+    # (median) and the J probed just before it predicts that motion to a median miss of 0.39 mm (90th
+    # percentile 0.76 mm). 0.5 mm thus keeps J while it predicts about as well as a fresh probe does and
+    # re-probes when it does clearly worse (28 % of the decisions probed, probe path halved); it is also a
+    # sixth of the 3 mm success radius. On JEDP/Stomach-v1 the wall target's peristaltic motion alone makes
+    # the relative tip miss by ~1 mm (median, fresh J), so ~82 % of the decisions still probe there.
+    return _adaptive_wrap(_relative(env, "jedp-adaptive"), {"threshold_mm": DEFAULT_THRESHOLD_MM, **settings})
+
+
+register(
+    Method(
+        name="jedp-drift",
+        label="JEDP-RL (drift-corrected J)",
+        color="tab:orange",
+        summary="ablation: JEDP-RL with drift-corrected J (a zero-action reference probe's motion is "
+        "subtracted from every probe's)",
+        wrap=lambda env, settings: _drift_wrap(_relative(env, "jedp-drift"), settings),
+        observation_dim=lambda settings: augmented_dim(settings.get("features", "all")),
+        observation_flags=_jedp_flags("jedp-drift"),
+        settings_keys=("features",),
+        in_default_study=False,
+    )
+)
+register(
+    Method(
+        name="jedp-adaptive",
+        label="JEDP-RL (adaptive exploration)",
+        color="tab:brown",
+        summary="ablation: JEDP-RL that probes only when J mispredicts the last step's tip motion by "
+        ">= --threshold-mm, else updates J by Broyden's rule",
+        wrap=_adaptive,
+        observation_dim=lambda settings: augmented_dim(settings.get("features", "all")),
+        observation_flags=_jedp_flags("jedp-adaptive"),
+        settings_keys=("features",),
+        in_default_study=False,
+    )
+)
+register(
+    Method(
+        name="ppo-absolute",
+        label="PPO-RL (absolute obs.)",
+        color="tab:cyan",
+        summary="ablation: PPO-RL on the paper-literal 18-D observation (absolute tip and target positions)",
+        wrap=lambda env, settings: _remade(env, dict(_ABSOLUTE)),
+        observation_dim=lambda settings: ABSOLUTE_OBS_LAYOUT.dim,
+        observation_flags=lambda settings: "--method ppo-absolute",
+        in_default_study=False,
+        env_kwargs=_ABSOLUTE,
+    )
+)
+register(
+    Method(
+        name="jedp-absolute",
+        label="JEDP-RL (absolute obs.)",
+        color="tab:pink",
+        summary="ablation: JEDP-RL on the paper-literal 18-D observation",
+        wrap=lambda env, settings: _jedp_wrap(_remade(env, dict(_ABSOLUTE)), settings),
+        observation_dim=lambda settings: augmented_dim(settings.get("features", "all"), ABSOLUTE_OBS_LAYOUT),
+        observation_flags=_jedp_flags("jedp-absolute"),
+        settings_keys=("features",),
+        in_default_study=False,
+        env_kwargs=_ABSOLUTE,
     )
 )

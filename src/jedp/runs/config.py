@@ -21,8 +21,12 @@ class TrainConfig:
     """Everything that defines a training run (saved as ``config.yaml`` in the run folder)."""
 
     method: str = "jedp"
-    """A registered method (``jedp.methods``): ``ppo`` (PPO-RL, 15-D observation) or ``jedp`` (JEDP-RL:
-    the observation augmented with vec(J))."""
+    """A registered method (``jedp.methods``; ``Method.summary`` says what each is): the paper's ``ppo``
+    (PPO-RL, 15-D observation) and ``jedp`` (JEDP-RL: the observation augmented with vec(J)); the baselines
+    ``framestack-ppo`` (the last 4 observations) and ``recurrent-ppo`` (an LSTM policy); the JEDP ablations
+    ``jedp-drift`` (drift-corrected J), ``jedp-adaptive`` (probe only when J mispredicts the tip, Broyden
+    updates otherwise) and ``ppo-absolute`` / ``jedp-absolute`` (the paper-literal 18-D observation with the
+    absolute tip and target positions, ``EndoscopeEnv(observation="absolute")``)."""
     env_id: str = "JEDP/Stomach-v0"
     """Registered environment id."""
     steps: int = 100_000
@@ -42,7 +46,9 @@ class TrainConfig:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments for ``gym.make`` (e.g. young_modulus, peristalsis_scale, target_list)."""
     jacobian: dict[str, Any] = field(default_factory=default_jacobian_settings)
-    """The method's settings: JacobianExploration's keyword arguments for ``jedp`` (unused by ``ppo``)."""
+    """The method's settings: JacobianExploration's keyword arguments for ``jedp`` and every ``jedp-*``
+    variant (e.g. ``features``, and ``threshold_mm`` for ``jedp-adaptive``; a variant's defining argument,
+    such as ``drift_correction``, is set by the method itself); unused by the PPO methods."""
     finetune_from: str | None = None
     """Run folder whose final model (and normalization) initializes this run."""
     vec_env: str = "auto"

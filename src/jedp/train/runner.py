@@ -41,7 +41,7 @@ def make_env(env_id: str, method: str, env_kwargs: dict[str, Any], jacobian: dic
     import jedp  # noqa: F401  (registers the ids in subprocesses)
     from jedp.train.resume_state import SnapshotEnv
 
-    env = get_method(method).wrap(gym.make(env_id, **env_kwargs), jacobian)
+    env = get_method(method).make_env(env_id, env_kwargs, jacobian)
     env = Monitor(env, info_keywords=("is_success", "path_length_mm", "probe_path_mm", "distance_mm"))
     return SnapshotEnv(env)
 
