@@ -196,7 +196,7 @@ def test_adaptive_probes_when_the_miss_reaches_the_threshold_and_reports_the_sha
     decisions, probed, misses = 0, [], []
     for ep in range(2):
         infos = _rollout(env, _random_actions(100, seed=ep), seed=ep)[2]
-        assert infos[0]["probed"] and np.isnan(infos[0]["prediction_miss_mm"])  # an episode starts probed
+        assert infos[0]["probed"] and "prediction_miss_mm" not in infos[0]  # an episode starts probed
         assert infos[-1]["probe_share"] == pytest.approx(np.mean([i["probed"] for i in infos]))
         decisions += len(infos)
         probed += [i["probed"] for i in infos[1:]]

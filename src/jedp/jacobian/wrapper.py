@@ -82,7 +82,8 @@ observation carries the ridge estimate those probes would have given had the rob
 Jacobian says (``estimate_jacobian(dA, dA^T J_ls)``), so J keeps one scale whether it was probed or
 updated. ``info["probed"]`` says whether this decision probed (always True for ``"every_step"``),
 ``info["probe_share"]`` the share of the episode's decisions that did, and ``info["prediction_miss_mm"]``
-the last miss (NaN where there was none to compute); ``probe_path_mm`` only grows by real probes.
+the last miss (absent where there was none to compute: a NaN would make two identical steps' infos
+unequal); ``probe_path_mm`` only grows by real probes.
 
 Features
 --------
@@ -268,7 +269,6 @@ class JacobianExploration(
             info = dict(info)
             info["probed"] = False
             info["probe_share"] = self.probings / max(self.decisions, 1)
-            info["prediction_miss_mm"] = float("nan")
             return self._pack(obs, np.zeros_like(self.last_jacobian)), reward, terminated, truncated, info
         if self._broyden_step(obs):
             aug, ok, probed = self._pack(obs, self.last_jacobian), True, False
@@ -295,7 +295,8 @@ class JacobianExploration(
         self._decision_cmd = self.env.unwrapped.physics.actuation_mm.copy()
         info["probed"] = bool(probed)
         info["probe_share"] = self.probings / self.decisions
-        info["prediction_miss_mm"] = self.last_miss_mm
+        if np.isfinite(self.last_miss_mm):
+            info["prediction_miss_mm"] = self.last_miss_mm
 
     def _broyden_step(self, obs: np.ndarray) -> bool:
         """Adaptive exploration: predict the last step's tip motion with J; when it missed by less than
