@@ -340,7 +340,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--budget",
         choices=list(BUDGETS),
         default="quick",
-        help="step counts: smoke (about 1.5 min, checks the pipeline), quick (about 30 min), paper (the paper's)",
+        help="step counts: smoke (a few minutes, checks the pipeline), quick (about 75 min on v1 here, 30 on v0), "
+        "paper (the paper's)",
     )
     rp.add_argument("--seeds", type=int, default=1, help="trainings per method; >= 2 adds bootstrap CIs")
     rp.add_argument(
