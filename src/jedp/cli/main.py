@@ -190,16 +190,16 @@ def cmd_reproduce(args) -> int:
 
     out = _check_out_folder(args.out)
     t0 = time.time()
+    from jedp.methods.registry import default_study_methods
     from jedp.study import ANATOMY_SETS
 
     train_env, transfer_env = ANATOMY_SETS[args.anatomies]
-    methods = tuple(args.methods) if args.methods else None
     config = StudyConfig(
         budget=args.budget,
         seeds=args.seeds,
+        methods=tuple(args.methods or default_study_methods()),
         train_env=train_env,
         transfer_env=transfer_env,
-        **({"methods": methods} if methods else {}),
     )
     # The study trains and evaluates (resumably); the report only reads what it returns. Writing the report
     # inside the session counts its time in the session's wall time, as before.
@@ -334,6 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.set_defaults(fn=cmd_evaluate)
 
     from jedp.study.budgets import BUDGETS
+    from jedp.study.config import ANATOMY_SETS
 
     rp = add("reproduce", help="run the whole study and write a report folder")
     rp.add_argument(
@@ -353,7 +354,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rp.add_argument(
         "--anatomies",
-        choices=["v1", "v0"],
+        choices=list(ANATOMY_SETS),
         default="v1",
         help="v1: JEDP/Stomach-v1 and JEDP/Vessel-v1 (contact-rich); v0: JEDP/Stomach-v0 and JEDP/Vessel-v0",
     )
