@@ -267,6 +267,8 @@ def main() -> None:
         ),
     }
     wall = time.time() - t0
+    # Issue 10 sets the acceptance thresholds for Stomach-v1; on the vessels it asks for the same measures.
+    thresholds = "Stomach" in env_id
     lines = [
         f"# Condition sensitivity: {env_id}",
         "",
@@ -279,7 +281,16 @@ def main() -> None:
         "",
         "## Acceptance",
         "",
-        "| check | measured | passes |",
+        *(
+            []
+            if thresholds
+            else [
+                "The issue sets thresholds for the stomach only (on the vessel these measures are reported: the v0 "
+                "vessel already discriminates); the last column says whether the stomach's threshold would be met.",
+                "",
+            ]
+        ),
+        f"| check | measured | {'passes' if thresholds else 'meets the stomach threshold'} |",
         "|---|---|---|",
         f"| contact: passive link touching the anatomy's wall (patches, carina) at the end of an RL step "
         f"| {100 * contact_share:.0f} % of steps | {'yes' if checks[next(iter(checks))] else 'no'} |",
@@ -298,7 +309,7 @@ def main() -> None:
         ],
         *[f"| SR of `{c}`, {k} | {v:.0f} % ({unstable[c][k]} unstable) | |" for c in sr for k, v in sr[c].items()],
         "",
-        "| criterion | met |",
+        f"| criterion | {'met' if thresholds else 'stomach threshold met'} |",
         "|---|---|",
         *[f"| {k} | {'**yes**' if v else '**no**'} |" for k, v in checks.items()],
         "",

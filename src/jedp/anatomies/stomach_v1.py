@@ -27,6 +27,9 @@ with its source (``../shared/notes/anatomy-facts.md`` collects them):
   body's). It was chosen by measurement: at 25 deg the shaft met the greater curvature only past ~90 mm of
   insertion, and a passive link touched the stomach wall (not the oesophageal guide) in 23 % of the
   resolved-rate controller's steps; at 45 deg with the 6 mm cardia, 59 %.
+- **oesophagus**: a rigid, lubricated overtube (6 rods, 6 mm inner radius, 300 mm), modelled frictionless.
+  Most of the shaft lies in it, so most contacts are with it; without friction rows they cost a third
+  of the constraint rows (``benchmarks/results/substep_profile.md``).
 
 The greater : lesser curvature ratio here is 1.7, not Gray's 4-5: the fundus dome, which makes most of
 that difference, is not modelled because the robot never reaches it ("model the wall only where the
@@ -178,6 +181,8 @@ class StomachV1(Anatomy):
             start_m=np.array([-0.30, 0.0, 0.0]),
             end_m=np.array([-0.002, 0.0, 0.0]),
             inner_radius_mm=6.0,
+            # A lubricated overtube: frictionless, so that its many contacts with the shaft stay cheap.
+            frictionless=True,
         )
         n_rings = int(round(c.length_mm / c.ring_spacing_mm))
         spacing = c.length_mm / n_rings

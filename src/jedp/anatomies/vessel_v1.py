@@ -429,7 +429,7 @@ class VesselV1(Anatomy):
         p = self.patches
         for j in reversed(drop):
             spec.delete(spec.body(f"{prefix}_{j}"))
-            for values in (p.joint_names, p.arc_mm, p.angle, p.group, p.stiffness):
+            for values in (p.joint_names, p.geom_names, p.arc_mm, p.angle, p.group, p.stiffness):
                 del values[first + j]
         for name in p.joint_names[first:]:
             self._wall_contact(spec.body(name.removesuffix("_slide")).first_geom())

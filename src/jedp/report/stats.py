@@ -133,9 +133,10 @@ _CACHE: dict[tuple, np.ndarray] = {}
 _CACHE_SIZE = 4096
 
 
-def _constant(*arrays: np.ndarray) -> bool:
-    """Every seed (row) the same in every input: every resample is the data itself (a zero-width CI)."""
-    return all(np.all(a == a[:1]) for a in arrays)
+def _constant(*arrays: np.ndarray, seed_axis: int = 0) -> bool:
+    """Every seed (index along ``seed_axis``) the same in every input: every resample is the data itself (a
+    zero-width CI)."""
+    return all(np.all(a == np.take(a, [0], axis=seed_axis)) for a in arrays)
 
 
 def _ci(score: np.ndarray | list[np.ndarray], func: Callable, reps: int, key: tuple | None = None) -> np.ndarray:
@@ -182,7 +183,7 @@ def interval(values: Scores | Iterable[float | None], reps: int = REPS) -> Inter
     if n < 2:
         return mean, NAN, NAN
     num, den = s.num[:, ok], s.den[:, ok]
-    if np.all(num == num[:, :1]) and np.all(den == den[:, :1]):
+    if _constant(num, den, seed_axis=1):
         return mean, mean, mean
     ids = np.repeat(np.arange(n, dtype=float)[:, None], num.shape[2], axis=1)
     key = (num.tobytes(), den.tobytes(), num.shape, s.sign)

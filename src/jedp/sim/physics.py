@@ -19,6 +19,7 @@ import numpy as np
 
 from jedp.sim.anatomy import Anatomy
 from jedp.sim.robot import RobotConfig, add_robot, cable_targets
+from jedp.sim.walls import pair_patches_with_robot
 
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -51,6 +52,9 @@ class SimConfig:
     """Friction cone: ``pyramidal`` (MuJoCo's default) or ``elliptic``."""
     solver_tolerance: float = 1e-8
     """Early-termination tolerance of the constraint solver (MuJoCo's default)."""
+    wall_pairs: bool = True
+    """Detect robot-patch contacts through explicit geom pairs rather than MuJoCo's broadphase: the same
+    simulation bit for bit, cheaper in patch-walled anatomies (``jedp.sim.walls.pair_patches_with_robot``)."""
 
     def __post_init__(self) -> None:
         if self.solver not in _SOLVERS:
@@ -167,6 +171,8 @@ class EndoscopePhysics:
         tip_offset = self.robot_cfg.radius_mm
         base = self.anatomy.robot_base_pos_m(self.robot_cfg.length_mm, tip_offset)
         self.names = add_robot(spec, self.robot_cfg, base)
+        if self.sim_cfg.wall_pairs:
+            pair_patches_with_robot(spec, self.anatomy.patches.geom_names, self.names.link_geoms)
         s = spec.add_sensor(name="tip_pos", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE)
         s.objname = "tip"
         s = spec.add_sensor(name="tip_vel", type=mujoco.mjtSensor.mjSENS_FRAMELINVEL, objtype=mujoco.mjtObj.mjOBJ_SITE)

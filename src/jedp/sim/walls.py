@@ -13,6 +13,7 @@ Young's modulus ``E_t`` is an axial spring ``k = E_t A / h``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import mujoco
@@ -67,6 +68,7 @@ class PatchSet:
     """What the anatomy needs to know about its wall patches after building them."""
 
     joint_names: list[str] = field(default_factory=list)
+    geom_names: list[str] = field(default_factory=list)
     arc_mm: list[float] = field(default_factory=list)
     """Arc length of each patch along its centreline (for travelling waves)."""
     angle: list[float] = field(default_factory=list)
@@ -133,6 +135,7 @@ def add_ring_patches(
             limited=mujoco.mjtLimited.mjLIMITED_TRUE,
         )
         body.add_geom(
+            name=f"{name}_geom",
             type=mujoco.mjtGeom.mjGEOM_CAPSULE,
             fromto=np.concatenate([-t * half_len_m, t * half_len_m]),
             size=[pr_m, 0.0, 0.0],
@@ -143,6 +146,7 @@ def add_ring_patches(
             rgba=list(rgba),
         )
         patches.joint_names.append(f"{name}_slide")
+        patches.geom_names.append(f"{name}_geom")
         patches.arc_mm.append(arc_mm)
         patches.angle.append(ang)
         patches.group.append(group)
@@ -158,8 +162,16 @@ def add_guide_tube(
     inner_radius_mm: float,
     n_around: int = 6,
     rod_radius_mm: float = 2.0,
+    frictionless: bool = False,
 ) -> None:
-    """A rigid guide (esophagus overtube, vascular sheath) of static rods around the robot's entry path."""
+    """A rigid guide (esophagus overtube, vascular sheath) of static rods around the robot's entry path.
+
+    ``frictionless``: the rods' contacts have no friction rows (``condim`` 1, taking precedence over the
+    links' 3 through ``priority``), as in a lubricated overtube. Where the passive shaft lies in the guide
+    over its whole length, most contacts are rod contacts, and without their two friction rows each
+    the constraint solve is much cheaper (``benchmarks/substep_profile.py``). Otherwise a rod contact mixes
+    to the link's friction (0.1; MuJoCo takes the larger coefficient).
+    """
     axis = np.asarray(end_m, float) - np.asarray(start_m, float)
     axis /= np.linalg.norm(axis)
     helper = np.array([0.0, 0.0, 1.0]) if abs(axis[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -178,5 +190,67 @@ def add_guide_tube(
             contype=WALL_CONTYPE,
             conaffinity=WALL_CONAFFINITY,
             friction=[0.05, 0.005, 0.0001],
+            condim=1 if frictionless else 3,
+            priority=1 if frictionless else 0,
             rgba=[0.6, 0.6, 0.65, 0.35],
         )
+
+
+def pair_patches_with_robot(spec: mujoco.MjSpec, patch_geoms: Sequence[str], robot_geoms: Sequence[str]) -> int:
+    """Detect robot-patch contacts through explicit geom pairs instead of MuJoCo's broadphase; return their number.
+
+    The broadphase sweeps every patch body against every other (neighbouring patches' boxes overlap) only
+    for the narrowphase to reject those pairs by ``contype``: on Stomach-v1 in contact that was a quarter
+    of a substep. With the patches out of the broadphase (``contype = conaffinity = 0``) and one explicit
+    pair per (patch, link) carrying the parameters MuJoCo would have mixed for the two geoms, the contacts
+    are the same and come in the same order (pairs are merged by body signature), so the simulation is
+    bit-for-bit the one without pairs (``tests/test_wall_pairs.py``). The mixing is exact only for equal
+    priority or a higher-priority side (``_mixed_contact``), and only the robot may collide with a patch;
+    both are checked.
+    """
+    geoms = {g.name: g for g in spec.geoms if g.name}
+    patches = [geoms[n] for n in patch_geoms]
+    links = [geoms[n] for n in robot_geoms]
+    if not patches or not links:
+        return 0
+    paired = set(robot_geoms) | set(patch_geoms)
+    for p in {(g.contype, g.conaffinity) for g in patches}:
+        for g in spec.geoms:
+            if g.name not in paired and ((g.contype & p[1]) or (p[0] & g.conaffinity)):
+                raise ValueError(
+                    f"geom {g.name!r} collides with the wall patches, which only the robot may touch through "
+                    "explicit pairs: build with SimConfig(wall_pairs=False)"
+                )
+
+    for patch in patches:
+        patch.contype, patch.conaffinity = 0, 0
+    for link in links:
+        for patch in patches:
+            spec.add_pair(geomname1=patch.name, geomname2=link.name, **_mixed_contact(patch, link))
+    return len(patches) * len(links)
+
+
+def _mixed_contact(a: mujoco.MjsGeom, b: mujoco.MjsGeom) -> dict:
+    """The contact parameters MuJoCo derives for geoms ``a`` and ``b``, as ``MjSpec.add_pair`` arguments.
+
+    A higher priority decides condim, friction, solref and solimp; equal priorities take the larger condim
+    and friction and mix solref/solimp by solmix, which is reproduced exactly only when both sides agree
+    (else ValueError). Margin and gap are the larger of the two either way.
+    """
+    if a.priority != b.priority:
+        w = a if a.priority > b.priority else b
+        condim, friction, solref, solimp = w.condim, np.asarray(w.friction), list(w.solref), list(w.solimp)
+    else:
+        if (a.solmix, tuple(a.solref), tuple(a.solimp)) != (b.solmix, tuple(b.solref), tuple(b.solimp)):
+            raise ValueError(f"{a.name!r} and {b.name!r} differ in solref/solimp/solmix: MuJoCo would mix them")
+        condim, friction = max(a.condim, b.condim), np.maximum(a.friction, b.friction)
+        solref, solimp = list(a.solref), list(a.solimp)
+    slide, spin, roll = friction
+    return {
+        "condim": condim,
+        "friction": [slide, slide, spin, roll, roll],
+        "solref": solref,
+        "solimp": solimp,
+        "margin": max(a.margin, b.margin),
+        "gap": max(a.gap, b.gap),
+    }
