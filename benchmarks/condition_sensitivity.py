@@ -51,6 +51,10 @@ NON_ORACLE = ("fixed-jacobian", "jacobian-physical")
 DEPTHS_MM = (110.0, 150.0, 190.0)
 
 
+#: Envs the acceptance thresholds are set for (issue 10: Stomach-v1; the vessels' measures are reported).
+THRESHOLD_ENVS = ("JEDP/Stomach-v1",)
+
+
 def wall_geoms(base) -> set[int]:
     """The anatomy's own wall (``jedp.sim.anatomy.wall_geom_ids``): patches and the vessel's carina, not the guide."""
     return wall_geom_ids(base.physics)
@@ -267,8 +271,7 @@ def main() -> None:
         ),
     }
     wall = time.time() - t0
-    # Issue 10 sets the acceptance thresholds for Stomach-v1; on the vessels it asks for the same measures.
-    thresholds = "Stomach" in env_id
+    thresholds = env_id in THRESHOLD_ENVS
     lines = [
         f"# Condition sensitivity: {env_id}",
         "",

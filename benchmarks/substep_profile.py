@@ -41,7 +41,6 @@ import mujoco
 import numpy as np
 
 from jedp.anatomies.registry import anatomy_of_env
-from jedp.sim import SimConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 # (env_throughput imports jedp, which registers the envs.)
@@ -89,10 +88,12 @@ def contact_states(env_id: str, n_states: int, seed: int) -> tuple[gym.Env, list
 
 def variants(env_id: str, model: mujoco.MjModel) -> dict[str, mujoco.MjModel]:
     """The env's model and the variants of the module docstring (each with the same state layout)."""
-    sim = anatomy_of_env(env_id).env_kwargs.get("sim", SimConfig())
     out = {"as built": model}
-    broad = gym.make(env_id, sim=dataclasses.replace(sim, wall_pairs=False))
-    out["broadphase for the wall"] = broad.unwrapped.physics.model
+    sim = anatomy_of_env(env_id).sim_config()
+    if sim.wall_pairs:
+        broad = gym.make(env_id, sim=dataclasses.replace(sim, wall_pairs=False))
+        out["broadphase for the wall"] = broad.unwrapped.physics.model
+        broad.close()
     names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or "" for g in range(model.ngeom)]
     guide = np.array([n.startswith(GUIDE) for n in names])
     if guide.any() and (model.geom_condim[guide] == 1).all():
@@ -135,7 +136,7 @@ def time_variant(model: mujoco.MjModel, states: list[np.ndarray], steps_per_stat
 
 def random_steps_ab(env_id: str, steps: int, repeats: int, seed: int) -> dict[bool, list[float]]:
     """RL steps/s with random actions, explicit wall pairs on and off, interleaved: {wall_pairs: rates}."""
-    sim = anatomy_of_env(env_id).env_kwargs.get("sim", SimConfig())
+    sim = anatomy_of_env(env_id).sim_config()
     envs = {wp: gym.make(env_id, sim=dataclasses.replace(sim, wall_pairs=wp)) for wp in (True, False)}
     actions = np.random.default_rng(seed).uniform(-ACTION_LIMIT, ACTION_LIMIT, (steps, 5)).astype(np.float32)
     rates: dict[bool, list[float]] = {True: [], False: []}
@@ -189,7 +190,7 @@ def main(argv: list[str] | None = None) -> None:
         f"Command: `python benchmarks/substep_profile.py --states {args.states} --steps {args.steps} "
         f"--repeats {args.repeats} --ab-steps {args.ab_steps}`",
         "",
-        "| env | variant | bodies | dofs | contacts | constraint rows | "
+        "| env | variant | bodies | dofs | contacts (end of run) | constraint rows (end of run) | "
         + " | ".join(cols)
         + " | step [µs] | v0 step / this step |",
         "|---|---|---:|---:|---:|---:|" + "---:|" * len(cols) + "---:|---:|",
@@ -204,14 +205,23 @@ def main(argv: list[str] | None = None) -> None:
     v1 = {name: r["step"] for (env_id, name), r in med.items() if env_id == "JEDP/Stomach-v1"}
     lines += [
         "",
-        "Stage columns are µs per `mj_step` from MuJoCo's timers; `other` is the rest of the step (tendons,",
+        "Stage columns are µs per `mj_step` from MuJoCo's timers; contacts and constraint rows are counted after",
+        "the last step from each state (mean over states); `other` is the rest of the step (tendons,",
         "passive forces, actuation, sensors, the solver's set-up, integration). The last column approximates",
         "the v1 / v0 ratio of RL-step rates in contact that each variant would allow (both versions run 12",
         "substeps per RL step and spend >= 90 % of it in MuJoCo). Issue 12's goal is 0.8.",
         "",
-        f"Stomach-v1 as built allows {v0 / v1['as built']:.2f}; with the wall in the broadphase it would "
-        f"be {v0 / v1['broadphase for the wall']:.2f}, with the overtube's friction "
-        f"{v0 / v1['overtube with friction']:.2f}, and with no contacts at all {v0 / v1['contacts off']:.2f}.",
+        f"Stomach-v1 as built allows {v0 / v1['as built']:.2f}"
+        + "".join(
+            f"; {label} {v0 / v1[name]:.2f}"
+            for name, label in (
+                ("broadphase for the wall", "with the wall in the broadphase it would be"),
+                ("overtube with friction", "with the overtube's friction"),
+                ("contacts off", "and with no contacts at all"),
+            )
+            if name in v1
+        )
+        + ".",
     ]
     lines += [
         "",

@@ -17,6 +17,7 @@ from jedp.controllers import make_controller
 from jedp.envs.target_generation import nearest_patch
 from jedp.envs.targets import load_target_lists
 from jedp.evaluate.rollout import run_episode
+from jedp.sim import SimConfig
 from jedp.sim.anatomy import wall_geom_ids
 
 V1 = "JEDP/Vessel-v1"
@@ -71,7 +72,9 @@ def test_registered_with_the_stomach_v1_robot_and_a_geometry_scaled_to_it():
     assert stomach.robot_config() == ROBOT_V1
     assert replace(entry.robot_config(), insertion_max_mm=ROBOT_V1.insertion_max_mm) == ROBOT_V1
     assert entry.robot_config().insertion_max_mm == 165.0
-    assert dict(entry.env_kwargs) == ENV_KWARGS_V1 == {"insertion_gain_mm": 5.0}
+    assert ENV_KWARGS_V1 == {"insertion_gain_mm": 5.0}
+    # Newton as v0 (not Stomach-v1's PGS), with the v1 anatomies' explicit wall pairs.
+    assert dict(entry.env_kwargs) == {**ENV_KWARGS_V1, "sim": SimConfig(wall_pairs=True)}
     assert dict(stomach.env_kwargs) == {**ENV_KWARGS_V1, "sim": SIM_V1} and SIM_V1.solver == "pgs"
     assert entry.max_episode_steps == 150 and entry.targets_on_wall_mm == 2.0
     assert entry.hyperparams_key == "JEDP/Vessel-v0"

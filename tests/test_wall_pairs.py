@@ -12,12 +12,12 @@ import pytest
 
 import jedp  # noqa: F401  (registers the envs)
 from jedp.anatomies.registry import anatomy_of_env
-from jedp.sim import SimConfig, TissueConfig
+from jedp.sim import TissueConfig
 from jedp.sim.walls import PatchSet, add_ring_patches, pair_patches_with_robot
 
 
 def _make(env_id: str, wall_pairs: bool) -> gym.Env:
-    sim = anatomy_of_env(env_id).env_kwargs.get("sim", SimConfig())
+    sim = anatomy_of_env(env_id).sim_config()
     return gym.make(env_id, sim=dataclasses.replace(sim, wall_pairs=wall_pairs)).unwrapped
 
 
@@ -30,15 +30,20 @@ def _patch_contacts(env) -> int:
     )
 
 
-@pytest.mark.parametrize(("env_id", "cable", "steps"), [("JEDP/Stomach-v1", 0, 70), ("JEDP/Vessel-v1", 1, 70)])
-def test_explicit_pairs_give_the_broadphase_simulation_bit_for_bit(env_id, cable, steps):
+@pytest.mark.parametrize(
+    ("env_id", "cable", "insert"),
+    # v0's stomach is touched only at its cardia, by bending without inserting (env_throughput's contact case).
+    [("JEDP/Stomach-v1", 0, 0.4), ("JEDP/Vessel-v1", 1, 0.4), ("JEDP/Stomach-v0", 0, 0.0), ("JEDP/Vessel-v0", 1, 0.4)],
+)
+def test_explicit_pairs_give_the_broadphase_simulation_bit_for_bit(env_id, cable, insert):
     envs = [_make(env_id, True), _make(env_id, False)]
     assert envs[0].physics.model.npair > 0 and envs[1].physics.model.npair == 0
+    steps = 70
     rng = np.random.default_rng(0)
     # Bend into the wall while inserting, then jiggle there: contact with the compliant patches.
     actions = np.zeros((steps, 5), np.float32)
     actions[:, cable] = 0.4
-    actions[:, 4] = 0.4
+    actions[:, 4] = insert
     actions[steps // 2 :] += rng.uniform(-0.1, 0.1, (steps - steps // 2, 5)).astype(np.float32)
     obs = [env.reset(seed=3)[0] for env in envs]
     np.testing.assert_array_equal(obs[0], obs[1])
@@ -55,13 +60,13 @@ def test_explicit_pairs_give_the_broadphase_simulation_bit_for_bit(env_id, cable
         np.testing.assert_array_equal(getattr(envs[0].physics.data, f), getattr(envs[1].physics.data, f))
 
 
-def test_the_v0_stomach_steps_the_same_with_and_without_pairs():
-    envs = [_make("JEDP/Stomach-v0", True), _make("JEDP/Stomach-v0", False)]
-    actions = np.random.default_rng(1).uniform(-0.4, 0.4, (40, 5)).astype(np.float32)
-    for env in envs:
-        env.reset(seed=0)
-    for a in actions:
-        np.testing.assert_array_equal(envs[0].step(a)[0], envs[1].step(a)[0])
+def test_only_the_v1_anatomies_pair_by_default():
+    assert {e: anatomy_of_env(e).sim_config().wall_pairs for e in ("JEDP/Stomach-v0", "JEDP/Vessel-v0")} == {
+        "JEDP/Stomach-v0": False,
+        "JEDP/Vessel-v0": False,
+    }
+    assert gym.make("JEDP/Stomach-v1").unwrapped.physics.model.npair > 0
+    assert gym.make("JEDP/Vessel-v1").unwrapped.physics.model.npair > 0
 
 
 def test_pairs_refuse_a_geom_other_than_the_robot_that_collides_with_the_wall():
@@ -85,4 +90,28 @@ def test_pairs_refuse_a_geom_other_than_the_robot_that_collides_with_the_wall():
     body.add_geom(name="robot", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.002, 0, 0], contype=1, conaffinity=2)
     spec.worldbody.add_geom(name="stray", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.002, 0, 0], contype=1)
     with pytest.raises(ValueError, match="stray"):
+        pair_patches_with_robot(spec, patches.geom_names, ["robot"])
+
+
+def test_pairs_refuse_parameters_they_cannot_mix_exactly():
+    spec = mujoco.MjSpec()
+    patches = PatchSet()
+    add_ring_patches(
+        spec,
+        patches,
+        TissueConfig(),
+        prefix="p",
+        center_m=np.zeros(3),
+        tangent=np.array([1.0, 0.0, 0.0]),
+        outward=np.array([0.0, 0.0, 1.0]),
+        radius_fn=lambda ang: 10.0,
+        n_around=4,
+        arc_mm=0.0,
+        spacing_mm=5.0,
+    )
+    body = spec.worldbody.add_body(name="b")
+    body.add_joint(type=mujoco.mjtJoint.mjJNT_SLIDE)
+    robot = body.add_geom(name="robot", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.002, 0, 0], contype=1, conaffinity=2)
+    robot.margin = spec.geom(patches.geom_names[0]).margin = 0.001
+    with pytest.raises(ValueError, match="margin"):
         pair_patches_with_robot(spec, patches.geom_names, ["robot"])

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from jedp.sim.anatomy import Anatomy
+from jedp.sim.physics import SimConfig
 from jedp.sim.robot import RobotConfig
 
 
@@ -54,6 +55,10 @@ class AnatomyEntry:
 
     def robot_config(self) -> RobotConfig:
         return self.robot or RobotConfig(insertion_max_mm=self.insertion_max_mm)
+
+    def sim_config(self) -> SimConfig:
+        """The env's default time stepping (``env_kwargs["sim"]``, else ``SimConfig()``)."""
+        return self.env_kwargs.get("sim") or SimConfig()
 
     def targets_path(self) -> Path | None:
         if self.targets_file is None:

@@ -28,8 +28,8 @@ with its source (``../shared/notes/anatomy-facts.md`` collects them):
   insertion, and a passive link touched the stomach wall (not the oesophageal guide) in 23 % of the
   resolved-rate controller's steps; at 45 deg with the 6 mm cardia, 59 %.
 - **oesophagus**: a rigid, lubricated overtube (6 rods, 6 mm inner radius, 300 mm), modelled frictionless.
-  Most of the shaft lies in it, so most contacts are with it; without friction rows they cost a third
-  of the constraint rows (``benchmarks/results/substep_profile.md``).
+  Most of the shaft lies in it, so most contacts are with it; with their friction rows they made up two
+  thirds of the constraint rows in contact (``benchmarks/results/substep_profile.md``).
 
 The greater : lesser curvature ratio here is 1.7, not Gray's 4-5: the fundus dome, which makes most of
 that difference, is not modelled because the robot never reaches it ("model the wall only where the
@@ -240,8 +240,9 @@ ROBOT_V1 = RobotConfig(n_links=24, length_mm=264.0, insertion_max_mm=230.0).with
 #: Time stepping of Stomach-v1: in contact most of the time, where Newton's constraint solve is most of a
 #: step, PGS with an elliptic friction cone is ~1.7x faster and as close to a 1 ms converged reference as
 #: Newton at 5 ms (``benchmarks/results/solver_accuracy.md``). Vessel-v1 keeps Newton: with its stiffer
-#: contacts, PGS cut the resolved-rate controller's hits from 7 to 5 of 10.
-SIM_V1 = SimConfig(solver="pgs", cone="elliptic")
+#: contacts, PGS cut the resolved-rate controller's hits from 7 to 5 of 10. Both v1 anatomies detect
+#: robot-patch contacts through explicit pairs (``SimConfig.wall_pairs``: bit for bit the same, cheaper).
+SIM_V1 = SimConfig(solver="pgs", cone="elliptic", wall_pairs=True)
 #: Env defaults of the v1 anatomies: 5 mm per unit, so at the action limit 0.4 the drive advances 2 mm per
 #: decision (33 mm/s, under its 40).
 ENV_KWARGS_V1 = {"insertion_gain_mm": 5.0}

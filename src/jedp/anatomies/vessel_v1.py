@@ -104,6 +104,7 @@ import numpy as np
 from jedp.anatomies.registry import AnatomyEntry, knob_factory, register_anatomy
 from jedp.anatomies.stomach_v1 import ENV_KWARGS_V1, ROBOT_V1
 from jedp.sim.anatomy import Anatomy, GreenZone
+from jedp.sim.physics import SimConfig
 from jedp.sim.walls import WALL_CONAFFINITY, WALL_CONTYPE, TissueConfig, add_guide_tube, add_ring_patches
 
 #: Every human length is multiplied by this (module docstring).
@@ -644,7 +645,7 @@ ENTRY = register_anatomy(
         max_episode_steps=150,
         insertion_max_mm=ROBOT_VESSEL_V1.insertion_max_mm,
         robot=ROBOT_VESSEL_V1,
-        env_kwargs=ENV_KWARGS_V1,
+        env_kwargs={**ENV_KWARGS_V1, "sim": SimConfig(wall_pairs=True)},
         scripted_actuation=scripted_actuation,
         min_target_separation_mm=5.0,
         targets_on_wall_mm=2.0,

@@ -52,9 +52,11 @@ class SimConfig:
     """Friction cone: ``pyramidal`` (MuJoCo's default) or ``elliptic``."""
     solver_tolerance: float = 1e-8
     """Early-termination tolerance of the constraint solver (MuJoCo's default)."""
-    wall_pairs: bool = True
+    wall_pairs: bool = False
     """Detect robot-patch contacts through explicit geom pairs rather than MuJoCo's broadphase: the same
-    simulation bit for bit, cheaper in patch-walled anatomies (``jedp.sim.walls.pair_patches_with_robot``)."""
+    simulation bit for bit (``jedp.sim.walls.pair_patches_with_robot``), and cheaper where many patch bodies
+    meet a long robot (the v1 anatomies turn it on; ``benchmarks/results/substep_profile.md``). The pairs'
+    contact parameters are fixed at compile time: randomise ``model.pair_*``, not ``model.geom_*``."""
 
     def __post_init__(self) -> None:
         if self.solver not in _SOLVERS:

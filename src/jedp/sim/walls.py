@@ -69,6 +69,7 @@ class PatchSet:
 
     joint_names: list[str] = field(default_factory=list)
     geom_names: list[str] = field(default_factory=list)
+    """The patches' capsule geoms, in the order of ``joint_names``."""
     arc_mm: list[float] = field(default_factory=list)
     """Arc length of each patch along its centreline (for travelling waves)."""
     angle: list[float] = field(default_factory=list)
@@ -168,9 +169,10 @@ def add_guide_tube(
 
     ``frictionless``: the rods' contacts have no friction rows (``condim`` 1, taking precedence over the
     links' 3 through ``priority``), as in a lubricated overtube. Where the passive shaft lies in the guide
-    over its whole length, most contacts are rod contacts, and without their two friction rows each
-    the constraint solve is much cheaper (``benchmarks/substep_profile.py``). Otherwise a rod contact mixes
-    to the link's friction (0.1; MuJoCo takes the larger coefficient).
+    over most of its length, most contacts are rod contacts, and without their friction rows (two each
+    under an elliptic cone, four under a pyramidal one) the constraint solve is much cheaper
+    (``benchmarks/substep_profile.py``). Otherwise a rod contact mixes to the link's friction (0.1; MuJoCo
+    takes the larger coefficient).
     """
     axis = np.asarray(end_m, float) - np.asarray(start_m, float)
     axis /= np.linalg.norm(axis)
@@ -199,44 +201,58 @@ def add_guide_tube(
 def pair_patches_with_robot(spec: mujoco.MjSpec, patch_geoms: Sequence[str], robot_geoms: Sequence[str]) -> int:
     """Detect robot-patch contacts through explicit geom pairs instead of MuJoCo's broadphase; return their number.
 
-    The broadphase sweeps every patch body against every other (neighbouring patches' boxes overlap) only
-    for the narrowphase to reject those pairs by ``contype``: on Stomach-v1 in contact that was a quarter
-    of a substep. With the patches out of the broadphase (``contype = conaffinity = 0``) and one explicit
-    pair per (patch, link) carrying the parameters MuJoCo would have mixed for the two geoms, the contacts
-    are the same and come in the same order (pairs are merged by body signature), so the simulation is
-    bit-for-bit the one without pairs (``tests/test_wall_pairs.py``). The mixing is exact only for equal
-    priority or a higher-priority side (``_mixed_contact``), and only the robot may collide with a patch;
-    both are checked.
+    The broadphase sweeps every patch body against every other (neighbouring patches' boxes overlap) only to
+    reject those pairs by ``contype``: on Stomach-v1 in contact that was a quarter of a substep. With the
+    patches out of the broadphase (``contype = conaffinity = 0``) and one explicit pair per (patch, link)
+    that the bitmasks let collide, carrying the parameters MuJoCo would have mixed for the two geoms, the
+    contacts are the same and come in the same order (pairs are merged by body signature), so the simulation
+    is bit for bit the one without pairs (``tests/test_wall_pairs.py``). ``_mixed_contact`` says when the
+    mixing is exact; it raises otherwise, as this does when anything but the robot could touch a patch.
+
+    The pairs' parameters are fixed when the model is compiled: editing ``model.geom_friction`` (or solref,
+    priority, ...) afterwards no longer changes robot-wall contacts, ``model.pair_*`` does.
     """
     geoms = {g.name: g for g in spec.geoms if g.name}
     patches = [geoms[n] for n in patch_geoms]
     links = [geoms[n] for n in robot_geoms]
     if not patches or not links:
         return 0
-    paired = set(robot_geoms) | set(patch_geoms)
-    for p in {(g.contype, g.conaffinity) for g in patches}:
-        for g in spec.geoms:
-            if g.name not in paired and ((g.contype & p[1]) or (p[0] & g.conaffinity)):
+    if spec.excludes:
+        raise ValueError("explicit wall pairs ignore <exclude>: build with SimConfig(wall_pairs=False)")
+    robot = set(robot_geoms)
+    for g in spec.geoms:
+        for patch in patches:
+            if g.name not in robot and _collide(g, patch):
                 raise ValueError(
-                    f"geom {g.name!r} collides with the wall patches, which only the robot may touch through "
-                    "explicit pairs: build with SimConfig(wall_pairs=False)"
+                    f"geom {g.name or '(unnamed)'} collides with wall patch {patch.name!r}, which only the robot may "
+                    "touch through explicit pairs: build with SimConfig(wall_pairs=False)"
                 )
-
+    pairs = [(patch, link) for link in links for patch in patches if _collide(patch, link)]
     for patch in patches:
         patch.contype, patch.conaffinity = 0, 0
-    for link in links:
-        for patch in patches:
-            spec.add_pair(geomname1=patch.name, geomname2=link.name, **_mixed_contact(patch, link))
-    return len(patches) * len(links)
+    for patch, link in pairs:
+        spec.add_pair(geomname1=patch.name, geomname2=link.name, **_mixed_contact(patch, link))
+    return len(pairs)
+
+
+def _collide(a: mujoco.MjsGeom, b: mujoco.MjsGeom) -> bool:
+    """MuJoCo's bitmask test: may the broadphase pair these two geoms?"""
+    return a is not b and bool((a.contype & b.conaffinity) or (b.contype & a.conaffinity))
 
 
 def _mixed_contact(a: mujoco.MjsGeom, b: mujoco.MjsGeom) -> dict:
-    """The contact parameters MuJoCo derives for geoms ``a`` and ``b``, as ``MjSpec.add_pair`` arguments.
+    """The contact parameters MuJoCo 4.0 derives for geoms ``a`` and ``b``, as ``MjSpec.add_pair`` arguments.
 
     A higher priority decides condim, friction, solref and solimp; equal priorities take the larger condim
-    and friction and mix solref/solimp by solmix, which is reproduced exactly only when both sides agree
-    (else ValueError). Margin and gap are the larger of the two either way.
+    and friction and mix solref/solimp by solmix, which is reproduced exactly only when both sides agree.
+    MuJoCo 4.0 adds the two margins and the two gaps (3.x took the larger), so each may be non-zero on one
+    side at most, where both rules agree; adhesion must be zero. ValueError otherwise.
     """
+    for name in ("margin", "gap"):
+        if getattr(a, name) and getattr(b, name):
+            raise ValueError(f"{a.name!r} and {b.name!r} both have a {name}: MuJoCo versions mix it differently")
+    if a.adhesion or b.adhesion:
+        raise ValueError(f"{a.name!r} or {b.name!r} has adhesion, which explicit wall pairs do not carry")
     if a.priority != b.priority:
         w = a if a.priority > b.priority else b
         condim, friction, solref, solimp = w.condim, np.asarray(w.friction), list(w.solref), list(w.solimp)
@@ -251,6 +267,6 @@ def _mixed_contact(a: mujoco.MjsGeom, b: mujoco.MjsGeom) -> dict:
         "friction": [slide, slide, spin, roll, roll],
         "solref": solref,
         "solimp": solimp,
-        "margin": max(a.margin, b.margin),
-        "gap": max(a.gap, b.gap),
+        "margin": a.margin + b.margin,
+        "gap": a.gap + b.gap,
     }
