@@ -1,19 +1,20 @@
 train:
   method: ppo
-  env_id: JEDP/Stomach-v1
-  steps: 80000
-  seed: 1
+  env_id: JEDP/Vessel-v1
+  steps: 40000
+  seed: 0
   n_envs: 2
   out: reports/study_v1/runs
   hyperparams: null
   checkpoint_every: 20000
   checkpoint_every_s: 120.0
-  env_kwargs: {}
+  env_kwargs:
+    target_list: A
   jacobian:
     delta: 0.05
     ridge: 0.01
     mode: physical
-  finetune_from: null
+  finetune_from: reports/study_v1/runs/JEDP-Stomach-v1__ppo__0__1797343744
   vec_env: auto
 hyperparams:
   ppo:
@@ -53,7 +54,7 @@ hyperparams:
       max_ratio: 1.0
   n_envs: 2
   n_timesteps: 300000
-  source: /work/wt-study/src/jedp/data/ppo.yml
+  source: /work/main/src/jedp/data/ppo.yml
 versions:
   jedp: 0.1.0
   mujoco: 4.0.1

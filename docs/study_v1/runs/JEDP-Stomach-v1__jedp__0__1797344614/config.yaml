@@ -2,7 +2,7 @@ train:
   method: jedp
   env_id: JEDP/Stomach-v1
   steps: 80000
-  seed: 1
+  seed: 0
   n_envs: 2
   out: reports/study_v1/runs
   hyperparams: null
@@ -53,7 +53,7 @@ hyperparams:
       max_ratio: 1.0
   n_envs: 2
   n_timesteps: 300000
-  source: /work/wt-study/src/jedp/data/ppo.yml
+  source: /work/main/src/jedp/data/ppo.yml
 versions:
   jedp: 0.1.0
   mujoco: 4.0.1
