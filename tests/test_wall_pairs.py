@@ -69,31 +69,8 @@ def test_only_the_v1_anatomies_pair_by_default():
     assert gym.make("JEDP/Vessel-v1").unwrapped.physics.model.npair > 0
 
 
-def test_pairs_refuse_a_geom_other_than_the_robot_that_collides_with_the_wall():
-    spec = mujoco.MjSpec()
-    patches = PatchSet()
-    add_ring_patches(
-        spec,
-        patches,
-        TissueConfig(),
-        prefix="p",
-        center_m=np.zeros(3),
-        tangent=np.array([1.0, 0.0, 0.0]),
-        outward=np.array([0.0, 0.0, 1.0]),
-        radius_fn=lambda ang: 10.0,
-        n_around=4,
-        arc_mm=0.0,
-        spacing_mm=5.0,
-    )
-    body = spec.worldbody.add_body(name="b")
-    body.add_joint(type=mujoco.mjtJoint.mjJNT_SLIDE)
-    body.add_geom(name="robot", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.002, 0, 0], contype=1, conaffinity=2)
-    spec.worldbody.add_geom(name="stray", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.002, 0, 0], contype=1)
-    with pytest.raises(ValueError, match="stray"):
-        pair_patches_with_robot(spec, patches.geom_names, ["robot"])
-
-
-def test_pairs_refuse_parameters_they_cannot_mix_exactly():
+def _ring_and_robot() -> tuple[mujoco.MjSpec, PatchSet, mujoco.MjsGeom]:
+    """A spec with one ring of 4 wall patches and a one-geom 'robot' on a slide joint."""
     spec = mujoco.MjSpec()
     patches = PatchSet()
     add_ring_patches(
@@ -112,6 +89,18 @@ def test_pairs_refuse_parameters_they_cannot_mix_exactly():
     body = spec.worldbody.add_body(name="b")
     body.add_joint(type=mujoco.mjtJoint.mjJNT_SLIDE)
     robot = body.add_geom(name="robot", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.002, 0, 0], contype=1, conaffinity=2)
+    return spec, patches, robot
+
+
+def test_pairs_refuse_a_geom_other_than_the_robot_that_collides_with_the_wall():
+    spec, patches, _ = _ring_and_robot()
+    spec.worldbody.add_geom(name="stray", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.002, 0, 0], contype=1)
+    with pytest.raises(ValueError, match="stray"):
+        pair_patches_with_robot(spec, patches.geom_names, ["robot"])
+
+
+def test_pairs_refuse_parameters_they_cannot_mix_exactly():
+    spec, patches, robot = _ring_and_robot()
     robot.margin = spec.geom(patches.geom_names[0]).margin = 0.001
     with pytest.raises(ValueError, match="margin"):
         pair_patches_with_robot(spec, patches.geom_names, ["robot"])
