@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import mujoco
 import numpy as np
@@ -219,28 +220,88 @@ def pair_patches_with_robot(spec: mujoco.MjSpec, patch_geoms: Sequence[str], rob
         return 0
     if spec.excludes:
         raise ValueError("explicit wall pairs ignore <exclude>: build with SimConfig(wall_pairs=False)")
+    # Patches share a few bitmasks: test every other geom against each mask once, not against each patch.
+    masks = {(p.contype, p.conaffinity) for p in patches}
     robot = set(robot_geoms)
     for g in spec.geoms:
-        for patch in patches:
-            if g.name not in robot and _collide(g, patch):
-                raise ValueError(
-                    f"geom {g.name or '(unnamed)'} collides with wall patch {patch.name!r}, which only the robot may "
-                    "touch through explicit pairs: build with SimConfig(wall_pairs=False)"
-                )
-    pairs = [(patch, link) for link in links for patch in patches if _collide(patch, link)]
+        if g.name not in robot and any(_collide((g.contype, g.conaffinity), m) for m in masks):
+            raise ValueError(
+                f"geom {g.name or '(unnamed)'} collides with the wall patches, which only the robot may touch "
+                "through explicit pairs: build with SimConfig(wall_pairs=False)"
+            )
+    # Read each geom's parameters once and mix each distinct (patch, link) combination once.
+    patch_params = [_ContactParams.of(g) for g in patches]
+    link_params = [_ContactParams.of(g) for g in links]
+    mixed: dict[tuple, dict] = {}
+    pairs = []
+    for lp in link_params:
+        for pp in patch_params:
+            if _collide(pp.mask, lp.mask):
+                key = (pp.key, lp.key)
+                if key not in mixed:
+                    mixed[key] = _mixed_contact(pp, lp)
+                pairs.append((pp.name, lp.name, mixed[key]))
     for patch in patches:
         patch.contype, patch.conaffinity = 0, 0
-    for patch, link in pairs:
-        spec.add_pair(geomname1=patch.name, geomname2=link.name, **_mixed_contact(patch, link))
+    for patch, link, params in pairs:
+        spec.add_pair(geomname1=patch, geomname2=link, **params)
     return len(pairs)
 
 
-def _collide(a: mujoco.MjsGeom, b: mujoco.MjsGeom) -> bool:
-    """MuJoCo's bitmask test: may the broadphase pair these two geoms?"""
-    return a is not b and bool((a.contype & b.conaffinity) or (b.contype & a.conaffinity))
+def _collide(mask_a: tuple[int, int], mask_b: tuple[int, int]) -> bool:
+    """MuJoCo's bitmask test on (contype, conaffinity): may the broadphase pair two such geoms?"""
+    return bool((mask_a[0] & mask_b[1]) or (mask_b[0] & mask_a[1]))
 
 
-def _mixed_contact(a: mujoco.MjsGeom, b: mujoco.MjsGeom) -> dict:
+@dataclass(frozen=True)
+class _ContactParams:
+    """What MuJoCo mixes for a contact, read once from an ``MjsGeom``."""
+
+    name: str
+    mask: tuple[int, int]
+    priority: int
+    condim: int
+    friction: tuple[float, ...]
+    solref: tuple[float, ...]
+    solimp: tuple[float, ...]
+    solmix: float
+    margin: float
+    gap: float
+    adhesion: float
+
+    @classmethod
+    def of(cls, g: mujoco.MjsGeom) -> _ContactParams:
+        return cls(
+            g.name,
+            (g.contype, g.conaffinity),
+            g.priority,
+            g.condim,
+            tuple(g.friction),
+            tuple(g.solref),
+            tuple(g.solimp),
+            g.solmix,
+            g.margin,
+            g.gap,
+            g.adhesion,
+        )
+
+    @cached_property
+    def key(self) -> tuple:
+        """Everything but the name: geoms with equal keys mix alike."""
+        return (
+            self.priority,
+            self.condim,
+            self.friction,
+            self.solref,
+            self.solimp,
+            self.solmix,
+            self.margin,
+            self.gap,
+            self.adhesion,
+        )
+
+
+def _mixed_contact(a: _ContactParams, b: _ContactParams) -> dict:
     """The contact parameters MuJoCo 4.0 derives for geoms ``a`` and ``b``, as ``MjSpec.add_pair`` arguments.
 
     A higher priority decides condim, friction, solref and solimp; equal priorities take the larger condim
@@ -255,11 +316,11 @@ def _mixed_contact(a: mujoco.MjsGeom, b: mujoco.MjsGeom) -> dict:
         raise ValueError(f"{a.name!r} or {b.name!r} has adhesion, which explicit wall pairs do not carry")
     if a.priority != b.priority:
         w = a if a.priority > b.priority else b
-        condim, friction, solref, solimp = w.condim, np.asarray(w.friction), list(w.solref), list(w.solimp)
+        condim, friction, solref, solimp = w.condim, w.friction, list(w.solref), list(w.solimp)
     else:
-        if (a.solmix, tuple(a.solref), tuple(a.solimp)) != (b.solmix, tuple(b.solref), tuple(b.solimp)):
+        if (a.solmix, a.solref, a.solimp) != (b.solmix, b.solref, b.solimp):
             raise ValueError(f"{a.name!r} and {b.name!r} differ in solref/solimp/solmix: MuJoCo would mix them")
-        condim, friction = max(a.condim, b.condim), np.maximum(a.friction, b.friction)
+        condim, friction = max(a.condim, b.condim), tuple(np.maximum(a.friction, b.friction))
         solref, solimp = list(a.solref), list(a.solimp)
     slide, spin, roll = friction
     return {
