@@ -44,7 +44,7 @@ from jedp.anatomies.registry import anatomy_of_env
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 # (env_throughput imports jedp, which registers the envs.)
-from env_throughput import ACTION_LIMIT, CONTACT_CABLE, drive_into_wall
+from env_throughput import ACTION_LIMIT, CONTACT_CABLE, drive_into_wall, run_random
 
 RESULTS = Path(__file__).resolve().parent / "results" / "substep_profile.md"
 ENVS = ("JEDP/Stomach-v0", "JEDP/Stomach-v1")
@@ -142,12 +142,8 @@ def random_steps_ab(env_id: str, steps: int, repeats: int, seed: int) -> dict[bo
     rates: dict[bool, list[float]] = {True: [], False: []}
     for rep in range(repeats):
         for wp, env in envs.items():
-            env.reset(seed=seed + rep)
-            t0 = time.perf_counter()
-            for a in actions:
-                if any(env.step(a)[2:4]):
-                    env.reset()
-            rates[wp].append(steps / (time.perf_counter() - t0))
+            wall_s, *_ = run_random(env, actions, seed + rep)
+            rates[wp].append(steps / wall_s)
     for env in envs.values():
         env.close()
     return rates
