@@ -45,6 +45,17 @@ def hyperparams(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
+def resume_hyperparams(tmp_path_factory) -> Path:
+    """As ``hyperparams``, with 2 epochs per update: the resume tests check the mechanism, not learning, and
+    Recurrent-PPO's 10 epochs of back-propagation through time are most of their cost."""
+    table = yaml.safe_load(DEFAULT_HYPERPARAMS.read_text())
+    table[STOMACH].update(n_steps=N_STEPS, n_epochs=2)
+    path = tmp_path_factory.mktemp("hp") / "ppo_short_2epochs.yml"
+    path.write_text(yaml.safe_dump(table))
+    return path
+
+
+@pytest.fixture(scope="module")
 def runs(tmp_path_factory, hyperparams) -> dict[str, Path]:
     out = tmp_path_factory.mktemp("runs")
     return {
@@ -249,11 +260,12 @@ def test_finetune_checks_name_the_method():
 
 # ---------------------------------------------------------------- exact resume
 @pytest.mark.parametrize("method", BASELINES)
-def test_sigkilled_baseline_training_resumes_bit_for_bit(tmp_path, hyperparams, method):
+def test_sigkilled_baseline_training_resumes_bit_for_bit(tmp_path, resume_hyperparams, method):
     """As tests/test_resume.py for ppo/jedp, with 2 envs: killed after a checkpoint, resumed, equal to a run
     that was never interrupted (for Recurrent-PPO this needs the LSTM states in the checkpoint)."""
     total = 2048
-    common = ("--method", method, "--checkpoint-every", "512", "--n-envs", "2", "--hyperparams", str(hyperparams))
+    hp = str(resume_hyperparams)
+    common = ("--method", method, "--checkpoint-every", "512", "--n-envs", "2", "--hyperparams", hp)
     proc = start_training(tmp_path / "killed", "--steps", str(total), *common)
     try:
         run = wait_for(checkpoint_at_least(tmp_path / "killed", 1024))

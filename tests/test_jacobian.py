@@ -204,8 +204,9 @@ def test_auto_keeps_collisions_on_when_already_touching(stomach_factory, monkeyp
     assert seen == [False] * 7  # RL step and all 6 probe moves with collision detection on
 
 
-def test_vessel_probes_stay_stable():
-    env = JacobianExploration(gym.make("JEDP/Vessel-v0"))
+@pytest.mark.parametrize("env_id", ["JEDP/Vessel-v0", "JEDP/Vessel-v1"])
+def test_vessel_probes_stay_stable(env_id):
+    env = JacobianExploration(gym.make(env_id))
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     for _ in range(150):

@@ -145,12 +145,13 @@ def test_killed_at_every_stage_completes_with_the_uninterrupted_results(smoke, t
     ]
     out = tmp_path / "study"
     cmd = reproduce_cmd(out)
+    # No videos (the report skips them): rendering is a large share of the report's time, and the numbers
+    # compared below do not depend on it.
+    no_gl = {**os.environ, "MUJOCO_GL": "disable"}
     for k in kill_at:
-        proc = subprocess.run(
-            cmd, capture_output=True, text=True, timeout=900, env={**os.environ, KILL_AT_STEP_ENV: str(k)}
-        )
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env={**no_gl, KILL_AT_STEP_ENV: str(k)})
         assert proc.returncode == -9, f"not killed at {k}: {proc.stderr[-2000:]}"
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1500)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1500, env=no_gl)
     assert proc.returncode == 0, proc.stderr[-4000:]
     assert "Traceback" not in proc.stderr
 
@@ -284,15 +285,21 @@ def test_study_config_validates():
 
 
 def test_the_default_study_runs_on_the_v1_anatomies(tmp_path):
-    """``jedp reproduce`` without ``--anatomies`` trains in Stomach-v1 and transfers to Vessel-v1."""
+    """``jedp reproduce`` without ``--anatomies`` trains in Stomach-v1 and transfers to Vessel-v1.
+
+    PPO-RL only and without videos, to keep the suite short: JEDP-RL's v1 stages are ~4x slower. Its probes
+    on both v1 anatomies are tested in tests/test_ablations.py and tests/test_jacobian.py, and the v0 smoke
+    study above runs both methods through every stage, with the videos."""
+    import os
+
     cmd = [sys.executable, "-m", "jedp.cli.main", "reproduce", "--budget", "smoke", "--out", str(tmp_path / "v1")]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1500)
+    cmd += ["--methods", "ppo"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1500, env={**os.environ, "MUJOCO_GL": "disable"})
     assert proc.returncode == 0, proc.stderr[-4000:]
     res = json.loads((tmp_path / "v1" / "results.json").read_text())
     assert (res["info"]["train_env"], res["info"]["transfer_env"]) == (TRAIN_ENV, TRANSFER_ENV)
     assert (TRAIN_ENV, TRANSFER_ENV) == ("JEDP/Stomach-v1", "JEDP/Vessel-v1")
     seed = res["seeds"][0]
-    for m in ("ppo", "jedp"):
-        assert 0.0 <= seed["table1"][m]["SR"] <= 100.0 and seed["table1"][m]["AE"] > 0
-        assert set(seed["vessel"][m]["finetuned_branch"]) >= {"upper", "lower"}
+    assert 0.0 <= seed["table1"]["ppo"]["SR"] <= 100.0 and seed["table1"]["ppo"]["AE"] > 0
+    assert set(seed["vessel"]["ppo"]["finetuned_branch"]) >= {"upper", "lower"}
     assert "JEDP/Stomach-v1" in (tmp_path / "v1" / "report.md").read_text()

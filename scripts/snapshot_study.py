@@ -1,0 +1,56 @@
+"""Copy a study folder that is still growing into a committable snapshot (e.g. reports/study_v1 -> docs/study_v1).
+
+Finished runs (those with ``summary.json``) keep their model, normalization, logs and convergence but lose
+``checkpoints/`` and ``tb/``: later stages need only the final model. An unfinished run is copied whole, so
+``jedp reproduce`` resumes it exactly from its last checkpoint. Files already in the destination that the
+source does not have (e.g. the snapshot's own README.md) are kept; runs and evals are replaced.
+
+Run: ``python scripts/snapshot_study.py reports/study_v1 docs/study_v1``
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+from pathlib import Path
+
+_FINISHED_RUN_SKIP = ("checkpoints", "tb")
+
+
+def snapshot(src: Path, dst: Path) -> list[str]:
+    """Copy ``src``'s state.json, evals/ and runs/ into ``dst``; returns one line per run saying what was kept."""
+    if not (src / "state.json").is_file():
+        raise FileNotFoundError(f"{src} has no state.json: not a study folder")
+    dst.mkdir(parents=True, exist_ok=True)
+    for sub in ("runs", "evals"):
+        shutil.rmtree(dst / sub, ignore_errors=True)
+    shutil.copy2(src / "state.json", dst / "state.json")
+    if (src / "evals").is_dir():
+        shutil.copytree(src / "evals", dst / "evals")
+    lines = []
+    for run in sorted((src / "runs").iterdir()) if (src / "runs").is_dir() else []:
+        finished = (run / "summary.json").is_file()
+        ignore = shutil.ignore_patterns(*_FINISHED_RUN_SKIP) if finished else None
+        shutil.copytree(run, dst / "runs" / run.name, ignore=ignore)
+        lines.append(f"{run.name}: {'finished (no checkpoints/tb)' if finished else 'unfinished (whole)'}")
+    # Report files of a finished study (report.md, figures, results.json) come along too.
+    for path in src.iterdir():
+        if path.is_file() and path.name != "state.json":
+            shutil.copy2(path, dst / path.name)
+        elif path.is_dir() and path.name not in ("runs", "evals"):
+            shutil.rmtree(dst / path.name, ignore_errors=True)
+            shutil.copytree(path, dst / path.name)
+    return lines
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("src", type=Path)
+    ap.add_argument("dst", type=Path)
+    args = ap.parse_args()
+    for line in snapshot(args.src, args.dst):
+        print(line)
+
+
+if __name__ == "__main__":
+    main()
