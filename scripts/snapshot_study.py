@@ -3,7 +3,9 @@
 Finished runs (those with ``summary.json``) keep their model, normalization, logs and convergence but lose
 ``checkpoints/`` and ``tb/``: later stages need only the final model. An unfinished run is copied whole, so
 ``jedp reproduce`` resumes it exactly from its last checkpoint. Files already in the destination that the
-source does not have (e.g. the snapshot's own README.md) are kept; runs and evals are replaced.
+source does not have (e.g. the snapshot's own README.md) are kept; runs and evals are replaced. The report
+files of a study that finished a ``--seeds`` step (report.md, figures, GIFs) are not copied: the growing
+folder's report is rewritten when the next step finishes, and a finished report is committed on its own.
 
 Run: ``python scripts/snapshot_study.py reports/study_v1 docs/study_v1``
 """
@@ -33,13 +35,6 @@ def snapshot(src: Path, dst: Path) -> list[str]:
         ignore = shutil.ignore_patterns(*_FINISHED_RUN_SKIP) if finished else None
         shutil.copytree(run, dst / "runs" / run.name, ignore=ignore)
         lines.append(f"{run.name}: {'finished (no checkpoints/tb)' if finished else 'unfinished (whole)'}")
-    # Report files of a finished study (report.md, figures, results.json) come along too.
-    for path in src.iterdir():
-        if path.is_file() and path.name != "state.json":
-            shutil.copy2(path, dst / path.name)
-        elif path.is_dir() and path.name not in ("runs", "evals"):
-            shutil.rmtree(dst / path.name, ignore_errors=True)
-            shutil.copytree(path, dst / path.name)
     return lines
 
 

@@ -1,19 +1,20 @@
 train:
-  method: ppo
-  env_id: JEDP/Stomach-v1
-  steps: 80000
+  method: jedp
+  env_id: JEDP/Vessel-v1
+  steps: 40000
   seed: 0
   n_envs: 2
-  out: reports/quick_v1/runs
+  out: reports/study_v1/runs
   hyperparams: null
   checkpoint_every: 20000
   checkpoint_every_s: 120.0
-  env_kwargs: {}
+  env_kwargs:
+    target_list: A
   jacobian:
     delta: 0.05
     ridge: 0.01
     mode: physical
-  finetune_from: null
+  finetune_from: reports/study_v1/runs/JEDP-Stomach-v1__jedp__0__1797344614
   vec_env: auto
 hyperparams:
   ppo:
@@ -62,4 +63,4 @@ versions:
   torch: 2.13.0+cpu
   gymnasium: 1.4.0
   python: 3.11.7
-  machine: Linux-6.18.44-fc-v1782-x86_64-with-glibc2.36 (2 CPUs)
+  machine: Linux-6.18.44-fc-v2633-x86_64-with-glibc2.36 (2 CPUs)

@@ -1,10 +1,10 @@
 train:
-  method: jedp
+  method: ppo
   env_id: JEDP/Vessel-v1
   steps: 40000
   seed: 0
   n_envs: 2
-  out: reports/quick_v1/runs
+  out: reports/study_v1/runs
   hyperparams: null
   checkpoint_every: 20000
   checkpoint_every_s: 120.0
@@ -14,7 +14,7 @@ train:
     delta: 0.05
     ridge: 0.01
     mode: physical
-  finetune_from: reports/quick_v1/runs/JEDP-Stomach-v1__jedp__0__1797320384
+  finetune_from: reports/study_v1/runs/JEDP-Stomach-v1__ppo__0__1797343744
   vec_env: auto
 hyperparams:
   ppo:
@@ -63,4 +63,4 @@ versions:
   torch: 2.13.0+cpu
   gymnasium: 1.4.0
   python: 3.11.7
-  machine: Linux-6.18.44-fc-v1782-x86_64-with-glibc2.36 (2 CPUs)
+  machine: Linux-6.18.44-fc-v2633-x86_64-with-glibc2.36 (2 CPUs)

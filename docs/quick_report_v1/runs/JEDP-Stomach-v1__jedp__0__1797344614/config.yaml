@@ -4,7 +4,7 @@ train:
   steps: 80000
   seed: 0
   n_envs: 2
-  out: reports/quick_v1/runs
+  out: reports/study_v1/runs
   hyperparams: null
   checkpoint_every: 20000
   checkpoint_every_s: 120.0
@@ -62,4 +62,4 @@ versions:
   torch: 2.13.0+cpu
   gymnasium: 1.4.0
   python: 3.11.7
-  machine: Linux-6.18.44-fc-v1782-x86_64-with-glibc2.36 (2 CPUs)
+  machine: Linux-6.18.44-fc-v2633-x86_64-with-glibc2.36 (2 CPUs)
