@@ -17,18 +17,22 @@ import shutil
 from pathlib import Path
 
 _FINISHED_RUN_SKIP = ("checkpoints", "tb")
+_COPIED = ("evals", "controllers")
+"""Copied whole: the study's evaluations, and benchmarks/baselines.py's cached controller evaluations."""
 
 
 def snapshot(src: Path, dst: Path) -> list[str]:
-    """Copy ``src``'s state.json, evals/ and runs/ into ``dst``; returns one line per run saying what was kept."""
+    """Copy ``src``'s state.json, evals/, controllers/ and runs/ into ``dst``; returns a line per run saying what
+    was kept."""
     if not (src / "state.json").is_file():
         raise FileNotFoundError(f"{src} has no state.json: not a study folder")
     dst.mkdir(parents=True, exist_ok=True)
-    for sub in ("runs", "evals"):
+    for sub in ("runs", *_COPIED):
         shutil.rmtree(dst / sub, ignore_errors=True)
     shutil.copy2(src / "state.json", dst / "state.json")
-    if (src / "evals").is_dir():
-        shutil.copytree(src / "evals", dst / "evals")
+    for sub in _COPIED:
+        if (src / sub).is_dir():
+            shutil.copytree(src / sub, dst / sub)
     lines = []
     for run in sorted((src / "runs").iterdir()) if (src / "runs").is_dir() else []:
         finished = (run / "summary.json").is_file()
