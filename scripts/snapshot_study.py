@@ -3,9 +3,10 @@
 Finished runs (those with ``summary.json``) keep their model, normalization, logs and convergence but lose
 ``checkpoints/`` and ``tb/``: later stages need only the final model. An unfinished run is copied whole, so
 ``jedp reproduce`` resumes it exactly from its last checkpoint. Files already in the destination that the
-source does not have (e.g. the snapshot's own README.md) are kept; runs and evals are replaced. The report
-files of a study that finished a ``--seeds`` step (report.md, figures, GIFs) are not copied: the growing
-folder's report is rewritten when the next step finishes, and a finished report is committed on its own.
+source does not have (e.g. the snapshot's own README.md) are kept; runs/, evals/ and controllers/ are
+replaced. The report files of a study that finished a ``--seeds`` step (report.md, figures, GIFs) are not
+copied: the growing folder's report is rewritten when the next step finishes, and a finished report is
+committed on its own.
 
 Run: ``python scripts/snapshot_study.py reports/study_v1 docs/study_v1``
 """

@@ -34,25 +34,26 @@ N_STEPS = 256
 """Rollout length per env in these tests (ppo.yml's 512 x 2 envs would leave one update in STEPS)."""
 
 
+def _short_hyperparams(folder: Path, **overrides) -> Path:
+    """ppo.yml with rollouts of ``N_STEPS`` per env and ``overrides``; every other value is the paper's."""
+    table = yaml.safe_load(DEFAULT_HYPERPARAMS.read_text())
+    table[STOMACH].update(n_steps=N_STEPS, **overrides)
+    path = folder / "ppo_short.yml"
+    path.write_text(yaml.safe_dump(table))
+    return path
+
+
 @pytest.fixture(scope="module")
 def hyperparams(tmp_path_factory) -> Path:
     """ppo.yml with shorter rollouts; every other value is the paper's."""
-    table = yaml.safe_load(DEFAULT_HYPERPARAMS.read_text())
-    table[STOMACH].update(n_steps=N_STEPS)
-    path = tmp_path_factory.mktemp("hp") / "ppo_short.yml"
-    path.write_text(yaml.safe_dump(table))
-    return path
+    return _short_hyperparams(tmp_path_factory.mktemp("hp"))
 
 
 @pytest.fixture(scope="module")
 def resume_hyperparams(tmp_path_factory) -> Path:
     """As ``hyperparams``, with 2 epochs per update: the resume tests check the mechanism, not learning, and
     Recurrent-PPO's 10 epochs of back-propagation through time are most of their cost."""
-    table = yaml.safe_load(DEFAULT_HYPERPARAMS.read_text())
-    table[STOMACH].update(n_steps=N_STEPS, n_epochs=2)
-    path = tmp_path_factory.mktemp("hp") / "ppo_short_2epochs.yml"
-    path.write_text(yaml.safe_dump(table))
-    return path
+    return _short_hyperparams(tmp_path_factory.mktemp("hp"), n_epochs=2)
 
 
 @pytest.fixture(scope="module")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -33,6 +34,12 @@ def reproduce_cmd(out, budget: str = "smoke", anatomies: str = "v0") -> list[str
     """The study command; the pipeline's tests run the v0 anatomies (no contact: ~3x faster than v1)."""
     cmd = [sys.executable, "-m", "jedp.cli.main", "reproduce", "--budget", budget, "--out", str(out)]
     return [*cmd, "--anatomies", anatomies]
+
+
+def no_videos(**extra: str) -> dict[str, str]:
+    """The environment of a study that skips its videos (MUJOCO_GL=disable): rendering is a large share of a
+    smoke report's time, and a test that checks no GIF need not pay for it."""
+    return {**os.environ, "MUJOCO_GL": "disable", **extra}
 
 
 def reproduce(out, budget: str = "smoke", timeout: int = 1500, anatomies: str = "v0") -> subprocess.CompletedProcess:
@@ -127,8 +134,6 @@ def test_killed_at_every_stage_completes_with_the_uninterrupted_results(smoke, t
     """SIGKILL inside each training (after a checkpoint), inside an evaluation and inside the fine-tune
     before its first checkpoint; each rerun of the same command picks up, and the last one ends with the
     same numbers as the uninterrupted study (exact resume)."""
-    import os
-
     from jedp.runs import read_episodes
     from jedp.study import KILL_AT_STEP_ENV, steps_trained
 
@@ -145,13 +150,12 @@ def test_killed_at_every_stage_completes_with_the_uninterrupted_results(smoke, t
     ]
     out = tmp_path / "study"
     cmd = reproduce_cmd(out)
-    # No videos (the report skips them): rendering is a large share of the report's time, and the numbers
-    # compared below do not depend on it.
-    no_gl = {**os.environ, "MUJOCO_GL": "disable"}
+    # The numbers compared below do not depend on the videos.
     for k in kill_at:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env={**no_gl, KILL_AT_STEP_ENV: str(k)})
+        killing = no_videos(**{KILL_AT_STEP_ENV: str(k)})
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=killing)
         assert proc.returncode == -9, f"not killed at {k}: {proc.stderr[-2000:]}"
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1500, env=no_gl)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1500, env=no_videos())
     assert proc.returncode == 0, proc.stderr[-4000:]
     assert "Traceback" not in proc.stderr
 
@@ -290,11 +294,9 @@ def test_the_default_study_runs_on_the_v1_anatomies(tmp_path):
     PPO-RL only and without videos, to keep the suite short: JEDP-RL's v1 stages are ~4x slower. Its probes
     on both v1 anatomies are tested in tests/test_ablations.py and tests/test_jacobian.py, and the v0 smoke
     study above runs both methods through every stage, with the videos."""
-    import os
-
     cmd = [sys.executable, "-m", "jedp.cli.main", "reproduce", "--budget", "smoke", "--out", str(tmp_path / "v1")]
     cmd += ["--methods", "ppo"]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1500, env={**os.environ, "MUJOCO_GL": "disable"})
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1500, env=no_videos())
     assert proc.returncode == 0, proc.stderr[-4000:]
     res = json.loads((tmp_path / "v1" / "results.json").read_text())
     assert (res["info"]["train_env"], res["info"]["transfer_env"]) == (TRAIN_ENV, TRANSFER_ENV)
