@@ -258,9 +258,10 @@ def test_thread_vec_env_matches_the_sequential_one(method):
         np.testing.assert_array_equal(results["dummy"][1], results[kind][1])
 
 
-@pytest.mark.parametrize("bad_env", [0, 1], ids=["calling-thread", "pool-thread"])
+@pytest.mark.parametrize("bad_env", [0, 1], ids=["first-env", "last-env"])
 def test_thread_vec_env_raises_what_a_step_raises(bad_env):
-    """A failing step raises from ``step`` whichever thread ran it, and the env stays usable after a reset."""
+    """A failing step raises from ``step`` whichever thread ran it (the calling thread or a pool thread,
+    whichever took that env), and the env stays usable after a reset."""
     from jedp.train.runner import make_vec_env
 
     venv = make_vec_env(TrainConfig(method="ppo", n_envs=2, vec_env="thread"))

@@ -6,6 +6,9 @@ SB3's ``SubprocVecEnv`` does, but without pipes, pickling or worker processes: o
 leave the process. On the 2-core reference machine this trains PPO-RL ~1.1x faster than ``SubprocVecEnv``
 with the same number of envs, and JEDP-RL about as fast (``benchmarks/train_throughput.py`` times both).
 
+The threads take the envs from one queue per step, so with more envs than threads no thread idles behind a
+fixed share while another still has a slow (contact-rich) step to run.
+
 Each environment owns its own ``MjModel``/``MjData`` and is only ever touched by one thread at a time,
 so the results are identical to ``DummyVecEnv``'s for the same seeds (a test checks it).
 """
@@ -13,7 +16,7 @@ so the results are identical to ``DummyVecEnv``'s for the same seeds (a test che
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 
 import gymnasium as gym
@@ -35,10 +38,8 @@ class ThreadVecEnv(DummyVecEnv):
         if n < 1:
             raise ValueError(f"n_threads must be >= 1, got {n}")
         self.n_threads = n
-        # The calling thread steps its share of the envs too (one hand-off fewer per step).
+        # The calling thread steps envs too (one hand-off fewer per step).
         self._pool = ThreadPoolExecutor(max_workers=max(1, n - 1), thread_name_prefix="jedp-env")
-        shares = [list(range(self.num_envs))[i::n] for i in range(n)]
-        self._own, self._delegated = shares[0], shares[1:]
 
     def _step_one(self, env_idx: int) -> None:
         env = self.envs[env_idx]
@@ -52,14 +53,18 @@ class ThreadVecEnv(DummyVecEnv):
         self.buf_infos[env_idx] = info
         self._save_obs(env_idx, obs)
 
-    def _step_many(self, env_indices: list[int]) -> None:
-        for i in env_indices:
+    def _step_queued(self, queue: Iterator[int]) -> None:
+        # Each thread takes the next env that nobody has taken (``next`` on an iterator is atomic under
+        # the GIL): with more envs than threads, a thread that drew a cheap step (no contact) goes on to
+        # the next env instead of idling behind a fixed share.
+        for i in queue:
             self._step_one(i)
 
     def step_wait(self) -> VecEnvStepReturn:
-        futures = [self._pool.submit(self._step_many, share) for share in self._delegated]
+        queue = iter(range(self.num_envs))
+        futures = [self._pool.submit(self._step_queued, queue) for _ in range(self.n_threads - 1)]
         try:
-            self._step_many(self._own)
+            self._step_queued(queue)
         finally:
             # Never leave a thread stepping when this returns or raises; result() re-raises what a
             # delegated step raised (e.g. an invalid action).
