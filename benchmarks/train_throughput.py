@@ -78,10 +78,13 @@ def env_rate(env_id: str, method: str, processes: int, seconds: float) -> float:
     return sum(rates)
 
 
-def train_rate(env_id: str, method: str, steps: int, n_envs: int, vec_env: str, tmp: Path) -> float:
+def train_rate(
+    env_id: str, method: str, steps: int, n_envs: int, vec_env: str, tmp: Path, rollout: str = "lockstep"
+) -> float:
     from jedp.train import TrainConfig, train
 
     cfg = TrainConfig(
+        rollout=rollout,
         method=method,
         env_id=env_id,
         steps=steps,
@@ -105,6 +108,13 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=16384, help="steps of each training (PPO-RL; JEDP-RL: a third)")
     ap.add_argument("--n-envs", type=int, default=cores, help="envs of each training")
     ap.add_argument("--vec-env", default="thread", choices=["thread", "subproc", "dummy"])
+    ap.add_argument(
+        "--rollouts",
+        nargs="+",
+        default=["lockstep", "async"],
+        choices=["lockstep", "async"],
+        help="rollout collections to time (jedp train --rollout), each against the same bound",
+    )
     ap.add_argument("--cores", type=int, default=cores, help="processes of the bound")
     ap.add_argument("--seconds", type=float, default=10.0, help="stepping time of each bound measurement")
     ap.add_argument("--repeats", type=int, default=2)
@@ -113,7 +123,7 @@ def main() -> None:
     configs = list(itertools.product(args.envs, args.methods))
     bound: dict[tuple, list[float]] = {c: [] for c in configs}
     single: dict[tuple, list[float]] = {c: [] for c in configs}
-    trained: dict[tuple, list[float]] = {c: [] for c in configs}
+    trained: dict[tuple, list[float]] = {(*c, r): [] for c in configs for r in args.rollouts}
     tmp = Path(tempfile.mkdtemp(prefix="jedp_bench_"))
     t_start, load_start = time.time(), os.getloadavg()
     try:
@@ -123,10 +133,13 @@ def main() -> None:
                 single[c].append(env_rate(env_id, method, 1, args.seconds))
                 bound[c].append(env_rate(env_id, method, args.cores, args.seconds))
                 steps = args.steps if method == "ppo" else max(2048, args.steps // 3)
-                trained[c].append(train_rate(env_id, method, steps, args.n_envs, args.vec_env, tmp))
+                for r in args.rollouts:
+                    trained[(*c, r)].append(train_rate(env_id, method, steps, args.n_envs, args.vec_env, tmp, r))
                 print(
                     f"[{rep + 1}/{args.repeats}] {env_id} {method}: one process {single[c][-1]:.0f}, "
-                    f"{args.cores} at once {bound[c][-1]:.0f}, training {trained[c][-1]:.0f} steps/s",
+                    f"{args.cores} at once {bound[c][-1]:.0f}, training "
+                    + ", ".join(f"{r} {trained[(*c, r)][-1]:.0f}" for r in args.rollouts)
+                    + " steps/s",
                     flush=True,
                 )
     finally:
@@ -135,14 +148,16 @@ def main() -> None:
     rows = []
     for env_id, method in configs:
         c = (env_id, method)
-        ratio = med(trained[c]) / med(bound[c])
-        verdict = "meets" if ratio >= GOAL[method] else "misses"
-        rows.append(
-            f"| {env_id} | {method} | {med(single[c]):.0f} | {med(bound[c]):.0f} "
-            f"({min(bound[c]):.0f}-{max(bound[c]):.0f}) | {med(bound[c]) / med(single[c]):.2f} "
-            f"| {med(trained[c]):.0f} ({min(trained[c]):.0f}-{max(trained[c]):.0f}) | **{ratio:.2f}** "
-            f"| >= {GOAL[method]} ({verdict}) |"
-        )
+        for r in args.rollouts:
+            t = trained[(*c, r)]
+            ratio = med(t) / med(bound[c])
+            verdict = "meets" if ratio >= GOAL[method] else "misses"
+            rows.append(
+                f"| {env_id} | {method} | {r} | {med(single[c]):.0f} | {med(bound[c]):.0f} "
+                f"({min(bound[c]):.0f}-{max(bound[c]):.0f}) | {med(bound[c]) / med(single[c]):.2f} "
+                f"| {med(t):.0f} ({min(t):.0f}-{max(t):.0f}) | **{ratio:.2f}** "
+                f"| >= {GOAL[method]} ({verdict}) |"
+            )
     lines = [
         "# Training throughput against the physics bound",
         "",
@@ -155,13 +170,15 @@ def main() -> None:
         f"{(time.time() - t_start) / 60:.1f} min.",
         f"Command: `python benchmarks/train_throughput.py{_cli_suffix(ap, args)}`",
         "",
-        f"| env | method | one process [steps/s] | bound: {args.cores} processes at once [steps/s] "
+        f"| env | method | rollout | one process [steps/s] | bound: {args.cores} processes at once [steps/s] "
         "| bound / one | training [steps/s] | training / bound | goal |",
-        "|---|---|---:|---:|---:|---:|---:|---|",
+        "|---|---|---|---:|---:|---:|---:|---:|---|",
         *rows,
         "",
         "Medians over the repeats (ranges in brackets). JEDP-RL's steps are RL steps, each with 5 probes and a",
-        "return move of 20 ms (36 MuJoCo steps instead of 12).",
+        "return move of 20 ms (36 MuJoCo steps instead of 12). Rollout `lockstep` is SB3's (the policy acts on",
+        "all envs, then all step); `async` runs one policy-and-step loop per env in a thread, with the",
+        "observation statistics frozen within a rollout (`jedp.train.async_rollouts`).",
     ]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text("\n".join(lines) + "\n")

@@ -139,6 +139,7 @@ def cmd_train(args) -> int:
             },
             finetune_from=args.finetune,
             vec_env=args.vec_env,
+            rollout=args.rollout,
             **kw,
         )
         run = train(cfg, progress_bar=not args.no_progress)
@@ -300,6 +301,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="auto",
         help="how the envs run in parallel: threads of this process (auto when --n-envs > 1; MuJoCo releases "
         "the GIL), SB3's SubprocVecEnv, or sequentially",
+    )
+    tr.add_argument(
+        "--rollout",
+        choices=["lockstep", "async"],
+        default="lockstep",
+        help="lockstep: SB3's rollouts (the policy acts on all envs, then all step); async: each env runs its own "
+        "policy-and-step loop in a thread, observation statistics frozen within a rollout (PPO methods only)",
     )
     tr.add_argument("--out", default="runs", help="parent folder of the run folder")
     tr.add_argument("--hyperparams", default=None, help="rl-zoo3-style YAML (default: jedp/data/ppo.yml)")

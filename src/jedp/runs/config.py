@@ -10,6 +10,7 @@ from jedp.jacobian.estimator import DEFAULT_DELTA, DEFAULT_RIDGE
 from jedp.methods import method_names
 
 VEC_ENVS = ("auto", "thread", "subproc", "dummy")
+ROLLOUTS = ("lockstep", "async")
 
 
 def default_jacobian_settings() -> dict[str, Any]:
@@ -54,6 +55,10 @@ class TrainConfig:
     vec_env: str = "auto"
     """``thread`` (envs stepped in parallel threads: MuJoCo releases the GIL), ``subproc`` (SB3's
     SubprocVecEnv, one process per env), ``dummy`` (sequential) or ``auto`` (thread when n_envs > 1)."""
+    rollout: str = "lockstep"
+    """``lockstep`` (SB3's rollouts: the policy acts on all envs, then all step) or ``async`` (each env runs its
+    own policy-and-step loop in a thread; observation statistics frozen within a rollout; PPO methods only:
+    ``jedp.train.async_rollouts``)."""
 
     def __post_init__(self) -> None:
         if self.method not in method_names():
@@ -66,3 +71,7 @@ class TrainConfig:
             raise ValueError(f"checkpoint_every_s must be > 0, got {self.checkpoint_every_s}")
         if self.vec_env not in VEC_ENVS:
             raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
+        if self.rollout not in ROLLOUTS:
+            raise ValueError(f"rollout must be one of {ROLLOUTS}, got {self.rollout!r}")
+        if self.rollout == "async" and self.vec_env == "subproc":
+            raise ValueError("rollout 'async' steps the envs in this process: use vec_env thread, dummy or auto")

@@ -8,7 +8,8 @@ observation statistics, what decides the rest of the run is:
 - PPO's last observation and episode-start flags, and VecNormalize's running discounted returns;
 - for a recurrent policy (sb3-contrib's RecurrentPPO), the actor's and critic's LSTM states after the last
   step (``_last_lstm_states``, which ``model.zip`` leaves out: a loaded model starts from zeros);
-- the global RNGs (torch samples the actions, numpy shuffles the minibatches).
+- the global RNGs (torch samples the actions, numpy shuffles the minibatches), and with asynchronous rollouts
+  each env's action generator.
 
 With all of it restored, a killed and resumed training equals an uninterrupted one bit for bit (a test
 checks it). ``state.json`` says whether a checkpoint is exact; older checkpoints without this file
@@ -53,6 +54,10 @@ def capture(model) -> dict[str, Any]:
         "last_original_obs": model._last_original_obs,
         "norm_returns": None if norm is None else norm.returns.copy(),
         "last_lstm_states": _lstm_states(model),
+        # Asynchronous rollouts sample each env's actions from its own generator (jedp.train.async_rollouts).
+        "rollout_generators": (
+            model.rollout_generator_states() if hasattr(model, "rollout_generator_states") else None
+        ),
         "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(), "python": random.getstate()},
     }
 
@@ -111,6 +116,11 @@ def restore(model, path: Path) -> bool:
     model._last_original_obs = state["last_original_obs"]
     # .get: a checkpoint written before recurrent methods existed has no such entry (and needs none).
     _restore_lstm_states(model, state.get("last_lstm_states"), path)
+    generators = state.get("rollout_generators")
+    if generators is not None:
+        if not hasattr(model, "set_rollout_generator_states"):
+            raise ValueError(f"{path} was written with asynchronous rollouts; resume it with rollout 'async'")
+        model.set_rollout_generator_states(generators)
     norm = model.get_vec_normalize_env()
     if norm is not None and state["norm_returns"] is not None:
         norm.returns = state["norm_returns"].copy()

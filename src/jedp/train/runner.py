@@ -134,7 +134,16 @@ def _new_model(cfg: TrainConfig, hp: dict, venv, run_dir: Path) -> _Start:
     model = get_method(cfg.method).algorithm_class()(
         hp["policy"], venv, seed=cfg.seed, device="cpu", tensorboard_log=str(run_dir / "tb"), verbose=0, **hp["ppo"]
     )
-    return _Start(model)
+    return _Start(_with_rollout(model, cfg))
+
+
+def _with_rollout(model, cfg: TrainConfig):
+    """The model with the rollout collection ``cfg.rollout`` asks for (SB3's lockstep one is the default)."""
+    if cfg.rollout == "async":
+        from jedp.train.async_rollouts import use_async_rollouts
+
+        return use_async_rollouts(model)
+    return model
 
 
 def _finetune_model(cfg: TrainConfig, hp: dict, venv, run_dir: Path) -> _Start:
@@ -150,7 +159,7 @@ def _finetune_model(cfg: TrainConfig, hp: dict, venv, run_dir: Path) -> _Start:
     if (src / "vecnormalize.pkl").exists():
         venv = folder.load_vecnormalize(src / "vecnormalize.pkl", venv)
         venv.training = True
-    model = folder.load_model(src, src_cfg.method, env=venv, tensorboard_log=str(run_dir / "tb"))
+    model = _with_rollout(folder.load_model(src, src_cfg.method, env=venv, tensorboard_log=str(run_dir / "tb")), cfg)
     model.num_timesteps = 0
     AdaptiveKL.forget_reference(model)
     if "target_kl" in hp["ppo"]:
@@ -167,6 +176,7 @@ def _resume_model(run_dir: Path, cfg: TrainConfig, venv, ckpt: tuple[Path, dict]
     if (path / "vecnormalize.pkl").exists():
         venv = folder.load_vecnormalize(path / "vecnormalize.pkl", venv)
     model = folder.load_model(run_dir, cfg.method, path / "model.zip", env=venv, tensorboard_log=str(run_dir / "tb"))
+    model = _with_rollout(model, cfg)
     exact = resume_state.restore(model, path / resume_state.RESUME_FILE)
     step = int(model.num_timesteps)
     kept = folder.truncate_episodes(run_dir / "episodes.csv", step)
@@ -288,6 +298,7 @@ def _finish(model, run_dir: Path, cfg: TrainConfig, ep_log, wall: float, steps0:
         # The training time of every session, up to each one's last checkpoint (work a kill lost is redone).
         "wall_s_total": round(ep_log.wall_s(), 2),
         "n_envs": cfg.n_envs,
+        "rollout": cfg.rollout,
     }
     folder.write_atomic(run_dir / "summary.json", json.dumps(summary, indent=1))
 

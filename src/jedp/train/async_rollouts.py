@@ -1,0 +1,232 @@
+"""Asynchronous rollouts: every env runs its own policy-and-step loop in a thread, with no lockstep.
+
+SB3's ``collect_rollouts`` is lockstep: the policy acts on all envs at once, then the vector env steps them all
+and waits for the slowest. On the contact-rich Stomach-v1 a step's cost varies with contact for many steps in
+a row, so one env waits for the other, and the policy's forward pass runs while no env steps
+(``benchmarks/rollout_overlap.py``: lockstep reaches 0.63 of the two-core physics bound, one policy-and-step loop
+per thread 0.84).
+
+:class:`AsyncRolloutPPO` is PPO whose rollout runs each env's ``n_steps`` in a thread of its own: normalize
+its observation, run the policy on it (batch 1), step the env. The GIL is released in MuJoCo's rollout and in
+torch's kernels, so the loops overlap. What changes against lockstep PPO (a semantic change, checked by
+``benchmarks/learning_check.py --rollout async``):
+
+- **Observation statistics are frozen within a rollout** (as in Brax's PPO) and updated with the rollout's
+  observations, in lockstep order, when it ends; lockstep VecNormalize updates them every vector step. The
+  policy and the stored observations use the same frozen statistics.
+- **Each env samples its actions from its own torch generator** (seeded from the run's seed and the env's index),
+  so what an env does never depends on which thread got there first.
+
+Everything else is PPO's: reward normalization, the time-limit bootstrap and the callbacks run after the
+threads, step by step in lockstep order, exactly as ``VecNormalize`` and ``collect_rollouts`` would, so episode
+logs, checkpoints and progress are unchanged. The same seed gives the same run, and a checkpoint (taken between
+rollouts) holds the generators' states, so a resumed run equals an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3 import PPO
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.distributions import DiagGaussianDistribution, sum_independent_dims
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
+
+__all__ = ["AsyncRolloutPPO", "use_async_rollouts"]
+
+
+@dataclass
+class _Trace:
+    """One env's side of a rollout, filled by its thread."""
+
+    obs: np.ndarray  # (n_steps, *obs_shape) normalized observations the policy acted on
+    actions: np.ndarray
+    values: np.ndarray
+    log_probs: np.ndarray
+    rewards: np.ndarray  # raw
+    dones: np.ndarray
+    new_obs: np.ndarray  # raw observation after each step (after the reset, on an episode's end)
+    terminal_values: np.ndarray  # V(terminal observation) of time-limit truncations, else 0
+    infos: list[dict] = field(default_factory=list)
+
+
+class AsyncRolloutPPO(PPO):
+    """PPO with :mod:`asynchronous rollouts <jedp.train.async_rollouts>` (one policy-and-step loop per env).
+
+    It adds no saved state to PPO: its ``model.zip`` is an ordinary PPO file, and :func:`use_async_rollouts`
+    turns a created or loaded PPO into one. The per-env generators' states travel in the exact-resume state.
+    """
+
+    _rollout_generators: list[th.Generator] | None = None
+    _rollout_pool: ThreadPoolExecutor | None = None
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_rollout_generators", "_rollout_pool"]
+
+    # ------------------------------------------------------------ generators (exact resume)
+    def rollout_generator_states(self) -> list[th.Tensor]:
+        return [g.get_state() for g in self._generators()]
+
+    def set_rollout_generator_states(self, states: list[th.Tensor]) -> None:
+        gens = self._generators()
+        if len(states) != len(gens):
+            raise ValueError(f"resume state holds {len(states)} rollout generators, the run has {len(gens)} envs")
+        for g, s in zip(gens, states, strict=True):
+            g.set_state(s)
+
+    def _generators(self) -> list[th.Generator]:
+        if self._rollout_generators is None:
+            # Drawn from torch's global RNG, which SB3 seeds from the run's seed (and a fine-tune re-seeds):
+            # the same seed gives the same generators, and lockstep PPO would have drawn its actions from it.
+            seeds = th.randint(0, 2**62, (self.n_envs,)).tolist()
+            self._rollout_generators = [th.Generator().manual_seed(int(s)) for s in seeds]
+        return self._rollout_generators
+
+    # ------------------------------------------------------------ the rollout
+    def collect_rollouts(
+        self, env: VecEnv, callback: BaseCallback, rollout_buffer: RolloutBuffer, n_rollout_steps: int
+    ) -> bool:
+        assert self._last_obs is not None, "No previous observation was provided"
+        if self.use_sde:
+            raise ValueError("asynchronous rollouts do not support gSDE (use_sde)")
+        norm = self.get_vec_normalize_env()
+        inner = norm.venv if norm is not None else env
+        if not isinstance(inner, DummyVecEnv):  # ThreadVecEnv is one
+            raise ValueError(f"asynchronous rollouts need the envs in this process (thread/dummy), got {inner}")
+        self.policy.set_training_mode(False)
+        rollout_buffer.reset()
+        callback.on_rollout_start()
+
+        raw = self._last_original_obs if norm is not None else self._last_obs
+        normalize = _frozen_normalizer(norm)
+        gens = self._generators()
+        if self._rollout_pool is None:
+            self._rollout_pool = ThreadPoolExecutor(max_workers=env.num_envs, thread_name_prefix="jedp-rollout")
+        futures = [
+            self._rollout_pool.submit(self._env_loop, inner.envs[i], raw[i], gens[i], normalize, n_rollout_steps)
+            for i in range(env.num_envs)
+        ]
+        traces = [f.result() for f in futures]  # re-raises what a loop raised, after every loop has ended
+        return self._replay(env, norm, traces, callback, rollout_buffer, n_rollout_steps)
+
+    def _env_loop(self, env, obs_raw: np.ndarray, gen: th.Generator, normalize, n: int) -> _Trace:
+        """``n`` policy-and-step iterations on one env (runs in its own thread)."""
+        space = self.action_space
+        tr = _Trace(
+            obs=np.empty((n, *self.observation_space.shape), np.float32),
+            actions=np.empty((n, *space.shape), np.float32),
+            values=np.empty(n, np.float32),
+            log_probs=np.empty(n, np.float32),
+            rewards=np.empty(n, np.float32),
+            dones=np.empty(n, bool),
+            new_obs=np.empty((n, *self.observation_space.shape), np.float32),
+            terminal_values=np.zeros(n, np.float32),
+        )
+        clip = isinstance(space, spaces.Box) and not self.policy.squash_output
+        with th.no_grad():
+            for t in range(n):
+                obs = normalize(obs_raw)
+                action, value, log_prob = self._act(obs, gen)
+                tr.obs[t], tr.actions[t], tr.values[t], tr.log_probs[t] = obs, action, value, log_prob
+                step_action = np.clip(action, space.low, space.high) if clip else action
+                obs_raw, reward, terminated, truncated, info = env.step(step_action)
+                done = terminated or truncated
+                info["TimeLimit.truncated"] = truncated and not terminated
+                if done:
+                    info["terminal_observation"] = obs_raw
+                    if info["TimeLimit.truncated"]:
+                        terminal = th.as_tensor(normalize(obs_raw)[None])
+                        tr.terminal_values[t] = float(self.policy.predict_values(terminal)[0, 0])
+                    obs_raw, _ = env.reset()
+                tr.rewards[t], tr.dones[t], tr.new_obs[t] = reward, done, obs_raw
+                tr.infos.append(info)
+        return tr
+
+    def _act(self, obs: np.ndarray, gen: th.Generator) -> tuple[np.ndarray, float, float]:
+        """The policy's sample for one observation, with the env's own generator (``ActorCriticPolicy.forward``)."""
+        policy = self.policy
+        obs_t = th.as_tensor(obs[None])
+        features = policy.extract_features(obs_t)
+        if policy.share_features_extractor:
+            latent_pi, latent_vf = policy.mlp_extractor(features)
+        else:
+            latent_pi = policy.mlp_extractor.forward_actor(features[0])
+            latent_vf = policy.mlp_extractor.forward_critic(features[1])
+        # DiagGaussianDistribution.proba_distribution, but local: the policy's ``action_dist`` object is shared by
+        # the threads, and each call would overwrite the others' distribution.
+        if not isinstance(policy.action_dist, DiagGaussianDistribution):
+            kind = type(policy.action_dist).__name__
+            raise ValueError(f"asynchronous rollouts support Gaussian policies, got {kind}")
+        mean = policy.action_net(latent_pi)
+        normal = th.distributions.Normal(mean, th.ones_like(mean) * policy.log_std.exp(), validate_args=False)
+        action = mean + normal.stddev * th.randn(mean.shape, generator=gen)
+        log_prob = sum_independent_dims(normal.log_prob(action))
+        value = policy.value_net(latent_vf)
+        return action[0].numpy(), float(value[0, 0]), float(log_prob[0])
+
+    def _replay(self, env, norm, traces: list[_Trace], callback, buffer: RolloutBuffer, n: int) -> bool:
+        """What lockstep VecNormalize and ``collect_rollouts`` do after each vector step, in step order."""
+        for t in range(n):
+            raw_obs = np.stack([tr.new_obs[t] for tr in traces])
+            rewards = np.array([tr.rewards[t] for tr in traces], np.float32)
+            dones = np.array([tr.dones[t] for tr in traces])
+            infos = [tr.infos[t] for tr in traces]
+            if norm is not None:
+                norm.old_obs, norm.old_reward = raw_obs, rewards
+                if norm.training and norm.norm_obs:
+                    norm.obs_rms.update(raw_obs)  # takes effect in the next rollout
+                if norm.training:
+                    norm._update_reward(rewards)
+                rewards = norm.normalize_reward(rewards)
+                for idx in np.flatnonzero(dones):
+                    infos[idx]["terminal_observation"] = norm.normalize_obs(infos[idx]["terminal_observation"])
+                norm.returns[dones] = 0
+            new_obs = raw_obs if norm is None else norm.normalize_obs(raw_obs)
+            self.num_timesteps += env.num_envs
+            callback.update_locals({"new_obs": new_obs, "rewards": rewards, "dones": dones, "infos": infos})
+            if not callback.on_step():
+                return False
+            self._update_info_buffer(infos, dones)
+            rewards = rewards + self.gamma * np.array([tr.terminal_values[t] for tr in traces], np.float32)
+            buffer.add(
+                np.stack([tr.obs[t] for tr in traces]),
+                np.stack([tr.actions[t] for tr in traces]),
+                rewards,
+                self._last_episode_starts,
+                th.as_tensor(np.array([tr.values[t] for tr in traces])),
+                th.as_tensor(np.array([tr.log_probs[t] for tr in traces])),
+            )
+            self._last_episode_starts = dones
+        raw_last = np.stack([tr.new_obs[-1] for tr in traces])
+        self._last_obs = raw_last if norm is None else norm.normalize_obs(raw_last)
+        if norm is not None:
+            self._last_original_obs = raw_last
+        with th.no_grad():
+            values = self.policy.predict_values(th.as_tensor(self._last_obs))
+        buffer.compute_returns_and_advantage(last_values=values, dones=dones)
+        callback.update_locals({"new_obs": self._last_obs, "dones": dones})
+        callback.on_rollout_end()
+        return True
+
+
+def _frozen_normalizer(norm: VecNormalize | None):
+    """``VecNormalize.normalize_obs`` with the statistics as they are now (they change only between rollouts)."""
+    if norm is None or not norm.norm_obs:
+        return lambda obs: np.asarray(obs, np.float32)
+    mean, std = norm.obs_rms.mean.copy(), np.sqrt(norm.obs_rms.var + norm.epsilon)
+    clip = norm.clip_obs
+    return lambda obs: np.clip((obs - mean) / std, -clip, clip).astype(np.float32)
+
+
+def use_async_rollouts(model: Any) -> AsyncRolloutPPO:
+    """Turn a (created or loaded) PPO into an :class:`AsyncRolloutPPO` (it adds methods, no saved state)."""
+    if type(model) is not PPO:
+        raise ValueError(f"asynchronous rollouts are built for PPO, not {type(model).__name__}")
+    model.__class__ = AsyncRolloutPPO
+    return model

@@ -1,0 +1,75 @@
+"""Asynchronous rollouts (``--rollout async``): deterministic, exactly resumable, and PPO's bookkeeping intact."""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import signal
+
+import numpy as np
+import pytest
+
+from jedp.runs import read_episodes
+from jedp.train import TrainConfig, train
+from test_resume import episode_rows, params, resume, start_training, uninterrupted, wait_for
+
+
+def _train(tmp_path, seed: int, steps: int = 1024, n_envs: int = 2):
+    cfg = TrainConfig(method="ppo", steps=steps, n_envs=n_envs, out=str(tmp_path), seed=seed, rollout="async")
+    return train(cfg, progress_bar=False)
+
+
+def test_same_seed_same_async_training(tmp_path):
+    """Which thread finishes first never matters: two runs of one seed are identical, another seed is not."""
+    a, b = _train(tmp_path / "a", 3), _train(tmp_path / "b", 3)
+    np.testing.assert_array_equal(params(a), params(b))
+    assert episode_rows(a) == episode_rows(b) and len(episode_rows(a)) > 0
+    assert not np.array_equal(params(a), params(_train(tmp_path / "c", 4)))
+    summary = json.loads((a / "summary.json").read_text())
+    assert summary["rollout"] == "async" and summary["num_timesteps"] == 1024
+
+
+def test_async_rollouts_keep_ppo_bookkeeping(tmp_path):
+    """Episodes are logged in step order, each once; the observation statistics count every step's observation."""
+    run = _train(tmp_path, 0, steps=2048)
+    rows = read_episodes(run / "episodes.csv")
+    assert [r["episode"] for r in rows] == list(range(1, len(rows) + 1))
+    assert [r["step"] for r in rows] == sorted(r["step"] for r in rows)
+    # 100-step episodes (the time limit) or shorter, in 2 envs: at least 2048 / 100 episode ends.
+    assert len(rows) >= 20
+    with (run / "vecnormalize.pkl").open("rb") as fh:
+        norm = pickle.load(fh)
+    # The reset observations plus one per env step (VecNormalize's count starts at 1e-4).
+    assert round(norm.obs_rms.count) == 2 + 2048
+
+
+def test_sigkilled_async_training_resumes_bit_for_bit(tmp_path):
+    total = 3072
+    common = ("--method", "ppo", "--rollout", "async", "--checkpoint-every", "512")
+    proc = start_training(tmp_path / "killed", "--steps", str(total), *common)
+    try:
+        run = wait_for(lambda: next(iter((tmp_path / "killed").glob("*/checkpoints/latest.json")), None)).parent.parent
+        wait_for(lambda: json.loads((run / "checkpoints" / "latest.json").read_text())["num_timesteps"] >= 1024)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+    step = json.loads((run / "checkpoints" / "latest.json").read_text())["num_timesteps"]
+    assert step < total and not (run / "model.zip").exists()
+    assert f"from step {step} (exact" in resume(run, total).stdout
+    reference = uninterrupted(tmp_path, total, *common)
+    np.testing.assert_array_equal(params(run), params(reference))
+    assert episode_rows(run) == episode_rows(reference)
+
+
+def test_async_rollouts_are_refused_where_they_do_not_apply():
+    with pytest.raises(ValueError, match="rollout must be one of"):
+        TrainConfig(rollout="eager")
+    with pytest.raises(ValueError, match="in this process"):
+        TrainConfig(rollout="async", vec_env="subproc")
+    from sb3_contrib import RecurrentPPO
+
+    from jedp.train.async_rollouts import use_async_rollouts
+
+    with pytest.raises(ValueError, match="built for PPO, not RecurrentPPO"):
+        use_async_rollouts(RecurrentPPO.__new__(RecurrentPPO))
