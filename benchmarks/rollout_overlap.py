@@ -169,7 +169,7 @@ def main() -> None:
         f"{args.seconds:.0f} s per mode, {args.repeats} interleaved repeats; load average at start {load:.2f}; "
         f"wall time {(time.time() - t_start) / 60:.1f} min.",
         f"Command: `python benchmarks/rollout_overlap.py --env {args.env} --seconds {args.seconds} "
-        f"--repeats {args.repeats}`",
+        f"--repeats {args.repeats}" + (f" --out {args.out}" if args.out != ap.get_default("out") else "") + "`",
         "",
         "| mode | env steps/s (median, range) | / bound of the same repeat (median, range) |",
         "|---|---:|---:|",

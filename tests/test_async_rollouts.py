@@ -73,3 +73,30 @@ def test_async_rollouts_are_refused_where_they_do_not_apply():
 
     with pytest.raises(ValueError, match="built for PPO, not RecurrentPPO"):
         use_async_rollouts(RecurrentPPO.__new__(RecurrentPPO))
+
+
+def test_a_study_pins_its_rollout_and_older_folders_still_resume():
+    """``jedp reproduce --rollout async`` reaches every training stage; the default leaves settings and stages as
+    they were before the option existed (so a study folder from then resumes)."""
+    from jedp.study.config import StudyConfig
+    from jedp.study.grid import build_grid
+    from jedp.study.stages import EVALUATE
+
+    default = StudyConfig(budget="smoke")
+    assert "rollout" not in default.settings()
+    assert all("rollout" not in s.params for s in build_grid(default))
+    fast = StudyConfig(budget="smoke", rollout="async")
+    assert fast.settings()["rollout"] == "async"
+    assert all(s.params["rollout"] == "async" for s in build_grid(fast) if s.kind != EVALUATE)
+    with pytest.raises(ValueError, match="built for PPO"):
+        StudyConfig(methods=("ppo", "recurrent-ppo"), rollout="async")
+
+
+def test_jedp_rl_trains_with_async_rollouts(tmp_path):
+    run = train(
+        TrainConfig(method="jedp", steps=1024, n_envs=2, out=str(tmp_path), seed=0, rollout="async"),
+        progress_bar=False,
+    )
+    assert json.loads((run / "summary.json").read_text())["num_timesteps"] == 1024  # one rollout of 512 x 2
+    # 512 steps per env, episodes of at most 100 steps: at least 5 ends in each env.
+    assert len(read_episodes(run / "episodes.csv")) >= 10

@@ -219,6 +219,7 @@ def cmd_reproduce(args) -> int:
         train_env=train_env,
         transfer_env=transfer_env,
         n_envs=args.n_envs,
+        rollout=args.rollout,
     )
     # The study trains and evaluates (resumably); the report only reads what it returns. Writing the report
     # inside the session counts its time in the session's wall time, as before.
@@ -376,6 +377,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=2,
         help="envs per training, pinned so that results do not depend on the machine (default 2)",
+    )
+    rp.add_argument(
+        "--rollout",
+        choices=["lockstep", "async"],
+        default="lockstep",
+        help="rollout collection of every training (see jedp train --rollout; the default keeps SB3's lockstep)",
     )
     rp.add_argument(
         "--methods",

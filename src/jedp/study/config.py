@@ -7,6 +7,7 @@ from typing import Any
 
 from jedp.methods import get_method
 from jedp.methods.registry import default_study_methods
+from jedp.runs.config import ROLLOUTS
 from jedp.study.budgets import BUDGETS, Budget
 
 TRAIN_ENV = "JEDP/Stomach-v1"
@@ -41,6 +42,9 @@ class StudyConfig:
     n_envs: int = 2
     """Parallel envs of each training run. Pinned, not the machine's cores: the env count changes PPO's
     rollouts, so a study must give the same results on a laptop, a cluster driver or a Ray worker."""
+    rollout: str = "lockstep"
+    """Rollout collection of every training (``TrainConfig.rollout``): ``lockstep`` (SB3's) or ``async`` (one
+    policy-and-step loop per env, observation statistics frozen within a rollout; PPO methods only)."""
 
     def __post_init__(self) -> None:
         if self.budget not in BUDGETS:
@@ -49,10 +53,14 @@ class StudyConfig:
             raise ValueError(f"n_envs must be >= 1, got {self.n_envs}")
         if self.seeds < 1:
             raise ValueError(f"seeds must be >= 1, got {self.seeds}")
+        if self.rollout not in ROLLOUTS:
+            raise ValueError(f"rollout must be one of {ROLLOUTS}, got {self.rollout!r}")
         if not self.methods or len(set(self.methods)) != len(self.methods):
             raise ValueError(f"methods must be distinct and at least one, got {self.methods}")
         for m in self.methods:
-            get_method(m)  # a one-line error naming the registered methods
+            method = get_method(m)  # a one-line error naming the registered methods
+            if self.rollout == "async" and method.algorithm != "stable_baselines3.PPO":
+                raise ValueError(f"rollout 'async' is built for PPO; method {m!r} uses {method.algorithm}")
 
     @property
     def steps(self) -> Budget:
@@ -67,4 +75,6 @@ class StudyConfig:
             "train_env": self.train_env,
             "transfer_env": self.transfer_env,
             "n_envs": self.n_envs,
+            # Only when not the default, so that folders from before the option resume.
+            **({"rollout": self.rollout} if self.rollout != "lockstep" else {}),
         }

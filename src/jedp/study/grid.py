@@ -76,6 +76,8 @@ def build_grid(config: StudyConfig) -> list[Stage]:
     stages: list[Stage] = []
     for seed in range(config.seeds):
         common = {"n_envs": config.n_envs, "checkpoint_every": b.checkpoint_every, "seed": seed}
+        if config.rollout != "lockstep":  # absent by default: the stages of older folders stay as they were
+            common["rollout"] = config.rollout
         for m in config.methods:
             params = {**common, "method": m, "env_id": config.train_env, "steps": b.train_steps}
             stages.append(Stage(TRAIN, train_key(m, seed), params, steps=trained, method=m, seed=seed))
