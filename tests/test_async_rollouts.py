@@ -100,3 +100,32 @@ def test_jedp_rl_trains_with_async_rollouts(tmp_path):
     assert json.loads((run / "summary.json").read_text())["num_timesteps"] == 1024  # one rollout of 512 x 2
     # 512 steps per env, episodes of at most 100 steps: at least 5 ends in each env.
     assert len(read_episodes(run / "episodes.csv")) >= 10
+
+
+def test_a_failing_env_loop_stops_the_others_and_raises():
+    """An exception in one env's loop reaches ``learn`` at once, and the other loops stop instead of finishing the
+    rollout (the failing env is not the first one ``collect_rollouts`` waits for)."""
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from jedp.train.async_rollouts import use_async_rollouts
+
+    venv = DummyVecEnv([lambda: gym.make("JEDP/Stomach-v0")] * 2)
+    model = use_async_rollouts(PPO("MlpPolicy", venv, n_steps=400, batch_size=100, seed=0, device="cpu"))
+    steps = [0, 0]
+
+    def counting(i, step):
+        def wrapped(action):
+            steps[i] += 1
+            if i == 1 and steps[1] == 3:
+                raise ValueError("env 1 failed")
+            return step(action)
+
+        return wrapped
+
+    for i, env in enumerate(venv.envs):
+        env.step = counting(i, env.step)
+    with pytest.raises(ValueError, match="env 1 failed"):
+        model.learn(400)
+    assert steps[1] == 3 and steps[0] < 400

@@ -25,7 +25,8 @@ rollouts) holds the generators' states, so a resumed run equals an uninterrupted
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
+import threading
+from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -65,9 +66,10 @@ class AsyncRolloutPPO(PPO):
 
     _rollout_generators: list[th.Generator] | None = None
     _rollout_pool: ThreadPoolExecutor | None = None
+    _rollout_abort: threading.Event | None = None
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_rollout_generators", "_rollout_pool"]
+        return [*super()._excluded_save_params(), "_rollout_generators", "_rollout_pool", "_rollout_abort"]
 
     # ------------------------------------------------------------ generators (exact resume)
     def rollout_generator_states(self) -> list[th.Tensor]:
@@ -108,11 +110,22 @@ class AsyncRolloutPPO(PPO):
         gens = self._generators()
         if self._rollout_pool is None:
             self._rollout_pool = ThreadPoolExecutor(max_workers=env.num_envs, thread_name_prefix="jedp-rollout")
+        self._rollout_abort = threading.Event()
         futures = [
             self._rollout_pool.submit(self._env_loop, inner.envs[i], raw[i], gens[i], normalize, n_rollout_steps)
             for i in range(env.num_envs)
         ]
-        traces = [f.result() for f in futures]  # re-raises what a loop raised, after every loop has ended
+        try:
+            wait(futures, return_when=FIRST_EXCEPTION)
+            if any(f.done() and f.exception() is not None for f in futures):
+                raise next(f.exception() for f in futures if f.done() and f.exception() is not None)
+        except BaseException:
+            # A failed loop or a second Ctrl-C: stop the other loops at their next step instead of finishing
+            # the rollout that is thrown away.
+            self._rollout_abort.set()
+            wait(futures)
+            raise
+        traces = [f.result() for f in futures]
         return self._replay(env, norm, traces, callback, rollout_buffer, n_rollout_steps)
 
     def _env_loop(self, env, obs_raw: np.ndarray, gen: th.Generator, normalize, n: int) -> _Trace:
@@ -131,6 +144,8 @@ class AsyncRolloutPPO(PPO):
         clip = isinstance(space, spaces.Box) and not self.policy.squash_output
         with th.no_grad():
             for t in range(n):
+                if self._rollout_abort.is_set():
+                    raise RuntimeError("rollout aborted")
                 obs = normalize(obs_raw)
                 action, value, log_prob = self._act(obs, gen)
                 tr.obs[t], tr.actions[t], tr.values[t], tr.log_probs[t] = obs, action, value, log_prob
