@@ -29,6 +29,16 @@ from jedp.train import TrainConfig, train
 COLORS = {"lockstep": "tab:blue", "async": "tab:orange"}
 
 
+def _finished(runs: Path, args, seed: int, rollout: str) -> Path | None:
+    """A finished run of an earlier call with these settings (so that a call with more seeds reuses it)."""
+    for run in sorted(runs.glob(f"*__ppo__{seed}__*")):
+        cfg = load_run_config(run)
+        same = (cfg.env_id, cfg.steps, cfg.n_envs, cfg.rollout) == (args.env, args.steps, args.n_envs, rollout)
+        if same and (run / "summary.json").exists():
+            return run
+    return None
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="JEDP/Stomach-v1")
@@ -62,7 +72,7 @@ def main() -> None:
     rows, curves = [], {"lockstep": [], "async": []}
     for seed in args.seeds:
         for rollout in ("lockstep", "async"):
-            run = reference.get(seed) if rollout == "lockstep" else None
+            run = reference.get(seed) if rollout == "lockstep" else _finished(Path(args.runs), args, seed, rollout)
             if run is None:
                 cfg = TrainConfig(
                     method="ppo",
@@ -74,13 +84,12 @@ def main() -> None:
                     out=args.runs,
                 )
                 run = train(cfg, progress_bar=True, argv=["python", *sys.argv])
-            res = evaluate_run(
-                run,
-                target_list=args.target_list,
-                total_steps=args.eval_steps,
-                seed=args.eval_seed,
-                out=Path(args.runs) / f"eval_{rollout}_s{seed}.json",
-            )["overall"]
+            path = Path(args.runs) / f"eval_{rollout}_s{seed}.json"
+            if path.exists() and json.loads(path.read_text())["run_dir"] == str(run):
+                res = json.loads(path.read_text())["overall"]  # evaluated by an earlier call
+            else:
+                kw = {"target_list": args.target_list, "total_steps": args.eval_steps, "seed": args.eval_seed}
+                res = evaluate_run(run, out=path, **kw)["overall"]
             summary = json.loads((run / "summary.json").read_text())
             conv = json.loads((run / "convergence.json").read_text())["episode_reward"]["converged_at_step"]
             rows.append((rollout, seed, run, res, summary, conv))

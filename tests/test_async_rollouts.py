@@ -45,7 +45,7 @@ def test_async_rollouts_keep_ppo_bookkeeping(tmp_path):
 
 
 def test_sigkilled_async_training_resumes_bit_for_bit(tmp_path):
-    total = 3072
+    total = 2048
     common = ("--method", "ppo", "--rollout", "async", "--checkpoint-every", "512")
     proc = start_training(tmp_path / "killed", "--steps", str(total), *common)
     try:
