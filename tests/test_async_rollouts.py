@@ -129,3 +129,28 @@ def test_a_failing_env_loop_stops_the_others_and_raises():
     with pytest.raises(ValueError, match="env 1 failed"):
         model.learn(400)
     assert steps[1] == 3 and steps[0] < 400
+
+
+def test_async_rollouts_equal_lockstep_ones_without_their_two_changes(tmp_path, monkeypatch):
+    """With observation normalization off and the actions drawn from torch's global RNG (as lockstep PPO draws
+    them), one env's asynchronous rollouts give exactly lockstep PPO's training: the reward normalization, the
+    time-limit bootstrap, the buffer and the callbacks are SB3's, and only the two documented changes differ."""
+    import torch as th
+    import yaml
+
+    from jedp.train.async_rollouts import AsyncRolloutPPO
+    from jedp.train.hyperparams import DEFAULT_HYPERPARAMS
+
+    table = yaml.safe_load(DEFAULT_HYPERPARAMS.read_text())
+    for entry in table.values():
+        entry["normalize"] = "{'norm_obs': False, 'norm_reward': True, 'clip_obs': 10.0}"
+    hp = tmp_path / "ppo.yml"
+    hp.write_text(yaml.safe_dump(table))
+    monkeypatch.setattr(AsyncRolloutPPO, "_generators", lambda self: [th.default_generator])
+    common = {"method": "ppo", "steps": 2048, "n_envs": 1, "seed": 1, "hyperparams": str(hp)}
+    runs = {
+        r: train(TrainConfig(rollout=r, out=str(tmp_path / r), **common), progress_bar=False)
+        for r in ("lockstep", "async")
+    }
+    np.testing.assert_array_equal(params(runs["lockstep"]), params(runs["async"]))
+    assert episode_rows(runs["lockstep"]) == episode_rows(runs["async"])

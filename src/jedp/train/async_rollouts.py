@@ -20,7 +20,9 @@ torch's kernels, so the loops overlap. What changes against lockstep PPO (a sema
 Everything else is PPO's: reward normalization, the time-limit bootstrap and the callbacks run after the
 threads, step by step in lockstep order, exactly as ``VecNormalize`` and ``collect_rollouts`` would, so episode
 logs, checkpoints and progress are unchanged. The same seed gives the same run, and a checkpoint (taken between
-rollouts) holds the generators' states, so a resumed run equals an uninterrupted one.
+rollouts) holds the generators' states, so a resumed run equals an uninterrupted one. With observation
+normalization off and the actions drawn from torch's global RNG, one env's asynchronous training equals lockstep
+PPO's bit for bit (a test checks it): only the two changes above differ.
 """
 
 from __future__ import annotations
