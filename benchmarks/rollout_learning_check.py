@@ -4,7 +4,7 @@ Asynchronous rollouts change PPO's semantics slightly (observation statistics fr
 action generator per env: ``jedp.train.async_rollouts``), so issue 12 asks for a learning check before a study
 uses them. For each seed this trains PPO-RL both ways with the same settings (or reuses a lockstep run given
 with ``--reference``, e.g. the study's own run of that seed), evaluates each final policy as the study's Table I
-does (deterministic, ``--eval-steps`` on targetlist ``--target-list``, evaluation seed ``--eval-seed``), and
+does (deterministic, ``--eval-steps`` on targetlist ``--target-list``, evaluation seed 1000 + seed), and
 writes the numbers and the training curves.
 
 Run: ``python benchmarks/rollout_learning_check.py`` (Stomach-v1, 80k steps, seed 0: about 25 min on 2 cores).
@@ -24,6 +24,7 @@ import jedp  # noqa: F401
 from jedp.evaluate.evaluate import evaluate_run
 from jedp.report.study_figures import plt, seed_curves
 from jedp.runs import load_run_config
+from jedp.study.grid import EVAL_SEED_OFFSET
 from jedp.train import TrainConfig, train
 
 COLORS = {"lockstep": "tab:blue", "async": "tab:orange"}
@@ -47,7 +48,12 @@ def main() -> None:
     ap.add_argument("--n-envs", type=int, default=2)
     ap.add_argument("--eval-steps", type=int, default=10_000)
     ap.add_argument("--target-list", default="B", choices=["A", "B"])
-    ap.add_argument("--eval-seed", type=int, default=1000, help="the study's evaluation seed (EVAL_SEED_OFFSET)")
+    ap.add_argument(
+        "--eval-seed-offset",
+        type=int,
+        default=EVAL_SEED_OFFSET,
+        help="evaluation seed = this + the training seed, as in the study",
+    )
     ap.add_argument("--reference", nargs="*", default=[], help="finished lockstep PPO-RL runs to reuse (by seed)")
     ap.add_argument("--runs", default="runs/rollout_learning_check")
     ap.add_argument("--out", default="benchmarks/results/rollout_learning_check.md")
@@ -85,10 +91,12 @@ def main() -> None:
                 )
                 run = train(cfg, progress_bar=True, argv=["python", *sys.argv])
             path = Path(args.runs) / f"eval_{rollout}_s{seed}.json"
-            if path.exists() and json.loads(path.read_text())["run_dir"] == str(run):
-                res = json.loads(path.read_text())["overall"]  # evaluated by an earlier call
+            eval_seed = args.eval_seed_offset + seed
+            cached = json.loads(path.read_text()) if path.exists() else {}
+            if (cached.get("run_dir"), cached.get("seed")) == (str(run), eval_seed):
+                res = cached["overall"]  # evaluated by an earlier call
             else:
-                kw = {"target_list": args.target_list, "total_steps": args.eval_steps, "seed": args.eval_seed}
+                kw = {"target_list": args.target_list, "total_steps": args.eval_steps, "seed": eval_seed}
                 res = evaluate_run(run, out=path, **kw)["overall"]
             summary = json.loads((run / "summary.json").read_text())
             conv = json.loads((run / "convergence.json").read_text())["episode_reward"]["converged_at_step"]
@@ -122,8 +130,9 @@ def main() -> None:
         f"Command: `python {' '.join(sys.argv)}`",
         "",
         f"PPO-RL on {args.env}, {args.steps} training steps, {args.n_envs} envs, jedp/data/ppo.yml; deterministic "
-        f"evaluation on targetlist_{args.target_list} over {args.eval_steps} steps (evaluation seed {args.eval_seed}, "
-        "as the study's Table I). Training rates are this machine's at the time, with other work beside some runs;"
+        f"evaluation on targetlist_{args.target_list} over {args.eval_steps} steps (evaluation seed "
+        f"{args.eval_seed_offset} + the training seed, as the study's Table I). Training rates are this machine's "
+        "at the time, with other work beside some runs;"
         " `benchmarks/train_throughput.py` compares the rates properly.",
         "",
         "| rollout | seed | SR % | AE mm | NS | converged at (reward) | train steps/s | run |",
