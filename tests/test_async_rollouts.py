@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import json
-import os
 import pickle
-import signal
 
 import numpy as np
 import pytest
 
 from jedp.runs import read_episodes
 from jedp.train import TrainConfig, train
-from test_resume import episode_rows, params, resume, start_training, uninterrupted, wait_for
+from test_resume import episode_rows, params
 
 
 def _train(tmp_path, seed: int, steps: int = 1024, n_envs: int = 2):
@@ -20,46 +18,46 @@ def _train(tmp_path, seed: int, steps: int = 1024, n_envs: int = 2):
     return train(cfg, progress_bar=False)
 
 
-def test_same_seed_same_async_training(tmp_path):
+@pytest.fixture(scope="module")
+def async_run(tmp_path_factory):
+    """A 2-env async training of 2048 steps (two rollouts, two updates), seed 3."""
+    return _train(tmp_path_factory.mktemp("async_a"), 3, steps=2048)
+
+
+def test_same_seed_same_async_training(async_run, tmp_path):
     """Which thread finishes first never matters: two runs of one seed are identical, another seed is not."""
-    a, b = _train(tmp_path / "a", 3), _train(tmp_path / "b", 3)
-    np.testing.assert_array_equal(params(a), params(b))
-    assert episode_rows(a) == episode_rows(b) and len(episode_rows(a)) > 0
-    assert not np.array_equal(params(a), params(_train(tmp_path / "c", 4)))
-    summary = json.loads((a / "summary.json").read_text())
-    assert summary["rollout"] == "async" and summary["num_timesteps"] == 1024
+    again = _train(tmp_path / "b", 3, steps=2048)
+    np.testing.assert_array_equal(params(async_run), params(again))
+    assert episode_rows(async_run) == episode_rows(again) and len(episode_rows(again)) > 0
+    other = _train(tmp_path / "c", 4)  # one rollout: its episodes differ from seed 3's first ones
+    assert episode_rows(other) != [r for r in episode_rows(async_run) if r["step"] <= 1024]
+    summary = json.loads((async_run / "summary.json").read_text())
+    assert summary["rollout"] == "async" and summary["num_timesteps"] == 2048
 
 
-def test_async_rollouts_keep_ppo_bookkeeping(tmp_path):
+def test_async_rollouts_keep_ppo_bookkeeping(async_run):
     """Episodes are logged in step order, each once; the observation statistics count every step's observation."""
-    run = _train(tmp_path, 0, steps=2048)
-    rows = read_episodes(run / "episodes.csv")
+    rows = read_episodes(async_run / "episodes.csv")
     assert [r["episode"] for r in rows] == list(range(1, len(rows) + 1))
     assert [r["step"] for r in rows] == sorted(r["step"] for r in rows)
     # 100-step episodes (the time limit) or shorter, in 2 envs: at least 2048 / 100 episode ends.
     assert len(rows) >= 20
-    with (run / "vecnormalize.pkl").open("rb") as fh:
+    with (async_run / "vecnormalize.pkl").open("rb") as fh:
         norm = pickle.load(fh)
     # The reset observations plus one per env step (VecNormalize's count starts at 1e-4).
     assert round(norm.obs_rms.count) == 2 + 2048
 
 
-def test_sigkilled_async_training_resumes_bit_for_bit(tmp_path):
-    total = 2048
-    common = ("--method", "ppo", "--rollout", "async", "--checkpoint-every", "512")
-    proc = start_training(tmp_path / "killed", "--steps", str(total), *common)
-    try:
-        run = wait_for(lambda: next(iter((tmp_path / "killed").glob("*/checkpoints/latest.json")), None)).parent.parent
-        wait_for(lambda: json.loads((run / "checkpoints" / "latest.json").read_text())["num_timesteps"] >= 1024)
-    finally:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.communicate()
-    step = json.loads((run / "checkpoints" / "latest.json").read_text())["num_timesteps"]
-    assert step < total and not (run / "model.zip").exists()
-    assert f"from step {step} (exact" in resume(run, total).stdout
-    reference = uninterrupted(tmp_path, total, *common)
-    np.testing.assert_array_equal(params(run), params(reference))
-    assert episode_rows(run) == episode_rows(reference)
+def test_async_training_resumes_bit_for_bit(tmp_path):
+    """A run continued from a checkpoint equals an uninterrupted one: the envs, PPO's last observation and each
+    env's action generator come back (``resume.pkl``). The SIGKILL path itself is the lockstep tests' (same code)."""
+    common = {"method": "ppo", "n_envs": 1, "seed": 4, "rollout": "async", "checkpoint_every": 512}
+    reference = train(TrainConfig(steps=2048, out=str(tmp_path / "reference"), **common), progress_bar=False)
+    first = train(TrainConfig(steps=1024, out=str(tmp_path / "resumed"), **common), progress_bar=False)
+    resumed = train(TrainConfig(**common), resume=first, total_steps=2048, progress_bar=False)
+    assert resumed == first
+    np.testing.assert_array_equal(params(resumed), params(reference))
+    assert episode_rows(resumed) == episode_rows(reference)
 
 
 def test_async_rollouts_are_refused_where_they_do_not_apply():
@@ -147,7 +145,7 @@ def test_async_rollouts_equal_lockstep_ones_without_their_two_changes(tmp_path, 
     hp = tmp_path / "ppo.yml"
     hp.write_text(yaml.safe_dump(table))
     monkeypatch.setattr(AsyncRolloutPPO, "_generators", lambda self: [th.default_generator])
-    common = {"method": "ppo", "steps": 2048, "n_envs": 1, "seed": 1, "hyperparams": str(hp)}
+    common = {"method": "ppo", "steps": 1024, "n_envs": 1, "seed": 1, "hyperparams": str(hp)}  # two updates
     runs = {
         r: train(TrainConfig(rollout=r, out=str(tmp_path / r), **common), progress_bar=False)
         for r in ("lockstep", "async")
