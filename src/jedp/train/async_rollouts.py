@@ -27,6 +27,7 @@ PPO's bit for bit (a test checks it): only the two changes above differ.
 
 from __future__ import annotations
 
+import copy
 import threading
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -233,12 +234,12 @@ class AsyncRolloutPPO(PPO):
 
 
 def _frozen_normalizer(norm: VecNormalize | None):
-    """``VecNormalize.normalize_obs`` with the statistics as they are now (they change only between rollouts)."""
+    """``VecNormalize.normalize_obs`` with a copy of the statistics as they are now (they change only between
+    rollouts), without its per-call deepcopy of the observation."""
     if norm is None or not norm.norm_obs:
         return lambda obs: np.asarray(obs, np.float32)
-    mean, std = norm.obs_rms.mean.copy(), np.sqrt(norm.obs_rms.var + norm.epsilon)
-    clip = norm.clip_obs
-    return lambda obs: np.clip((obs - mean) / std, -clip, clip).astype(np.float32)
+    frozen = copy.deepcopy(norm.obs_rms)
+    return lambda obs: norm._normalize_obs(obs, frozen).astype(np.float32)
 
 
 def use_async_rollouts(model: Any) -> AsyncRolloutPPO:
