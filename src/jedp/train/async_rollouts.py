@@ -9,13 +9,13 @@ per thread 0.84).
 :class:`AsyncRolloutPPO` is PPO whose rollout runs each env's ``n_steps`` in a thread of its own: normalize
 its observation, run the policy on it (batch 1), step the env. The GIL is released in MuJoCo's rollout and in
 torch's kernels, so the loops overlap. What changes against lockstep PPO (a semantic change, checked by
-``benchmarks/learning_check.py --rollout async``):
+``benchmarks/rollout_learning_check.py``):
 
 - **Observation statistics are frozen within a rollout** (as in Brax's PPO) and updated with the rollout's
   observations, in lockstep order, when it ends; lockstep VecNormalize updates them every vector step. The
   policy and the stored observations use the same frozen statistics.
-- **Each env samples its actions from its own torch generator** (seeded from the run's seed and the env's index),
-  so what an env does never depends on which thread got there first.
+- **Each env samples its actions from its own torch generator** (seeded from torch's global RNG, which the run's
+  seed seeds), so what an env does never depends on which thread got there first.
 
 Everything else is PPO's: reward normalization, the time-limit bootstrap and the callbacks run after the
 threads, step by step in lockstep order, exactly as ``VecNormalize`` and ``collect_rollouts`` would, so episode
@@ -41,6 +41,8 @@ from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.distributions import DiagGaussianDistribution, sum_independent_dims
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
+
+from jedp.train.thread_vec_env import step_and_reset
 
 __all__ = ["AsyncRolloutPPO", "use_async_rollouts"]
 
@@ -119,9 +121,10 @@ class AsyncRolloutPPO(PPO):
             for i in range(env.num_envs)
         ]
         try:
-            wait(futures, return_when=FIRST_EXCEPTION)
-            if any(f.done() and f.exception() is not None for f in futures):
-                raise next(f.exception() for f in futures if f.done() and f.exception() is not None)
+            done, _ = wait(futures, return_when=FIRST_EXCEPTION)
+            for f in done:
+                if f.exception() is not None:
+                    raise f.exception()
         except BaseException:
             # A failed loop or a second Ctrl-C: stop the other loops at their next step instead of finishing
             # the rollout that is thrown away.
@@ -153,15 +156,10 @@ class AsyncRolloutPPO(PPO):
                 action, value, log_prob = self._act(obs, gen)
                 tr.obs[t], tr.actions[t], tr.values[t], tr.log_probs[t] = obs, action, value, log_prob
                 step_action = np.clip(action, space.low, space.high) if clip else action
-                obs_raw, reward, terminated, truncated, info = env.step(step_action)
-                done = terminated or truncated
-                info["TimeLimit.truncated"] = truncated and not terminated
-                if done:
-                    info["terminal_observation"] = obs_raw
-                    if info["TimeLimit.truncated"]:
-                        terminal = th.as_tensor(normalize(obs_raw)[None])
-                        tr.terminal_values[t] = float(self.policy.predict_values(terminal)[0, 0])
-                    obs_raw, _ = env.reset()
+                obs_raw, reward, done, info, _ = step_and_reset(env, step_action)
+                if done and info["TimeLimit.truncated"]:
+                    terminal = th.as_tensor(normalize(info["terminal_observation"])[None])
+                    tr.terminal_values[t] = float(self.policy.predict_values(terminal)[0, 0])
                 tr.rewards[t], tr.dones[t], tr.new_obs[t] = reward, done, obs_raw
                 tr.infos.append(info)
         return tr

@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -42,14 +43,11 @@ class ThreadVecEnv(DummyVecEnv):
         self._pool = ThreadPoolExecutor(max_workers=max(1, n - 1), thread_name_prefix="jedp-env")
 
     def _step_one(self, env_idx: int) -> None:
-        env = self.envs[env_idx]
-        obs, reward, terminated, truncated, info = env.step(self.actions[env_idx])
+        obs, reward, done, info, reset_info = step_and_reset(self.envs[env_idx], self.actions[env_idx])
         self.buf_rews[env_idx] = reward
-        self.buf_dones[env_idx] = terminated or truncated
-        info["TimeLimit.truncated"] = truncated and not terminated
-        if self.buf_dones[env_idx]:
-            info["terminal_observation"] = obs
-            obs, self.reset_infos[env_idx] = env.reset()
+        self.buf_dones[env_idx] = done
+        if reset_info is not None:
+            self.reset_infos[env_idx] = reset_info
         self.buf_infos[env_idx] = info
         self._save_obs(env_idx, obs)
 
@@ -77,3 +75,19 @@ class ThreadVecEnv(DummyVecEnv):
     def close(self) -> None:
         self._pool.shutdown(wait=True)
         super().close()
+
+
+def step_and_reset(env: gym.Env, action) -> tuple[Any, float, bool, dict, dict | None]:
+    """One step with SB3's vector-env conventions: ``(obs, reward, done, info, reset_info)``.
+
+    At an episode's end the env is reset and ``obs`` is the new episode's first observation; ``info`` holds
+    the last one (``terminal_observation``) and ``TimeLimit.truncated``; ``reset_info`` is None otherwise.
+    """
+    obs, reward, terminated, truncated, info = env.step(action)
+    done = terminated or truncated
+    info["TimeLimit.truncated"] = truncated and not terminated
+    reset_info = None
+    if done:
+        info["terminal_observation"] = obs
+        obs, reset_info = env.reset()
+    return obs, reward, done, info, reset_info
