@@ -36,7 +36,18 @@ from jedp.evaluate.evaluate import evaluate_controller
 from jedp.methods import get_method
 from jedp.report.stats import cell
 from jedp.runs.config import default_jacobian_settings
-from jedp.study import ANATOMY_SETS, TABLE1, TABLE2, LocalExecutor, Progress, Study, StudyConfig, build_grid
+from jedp.study import (
+    ANATOMY_SETS,
+    TABLE1,
+    TABLE2,
+    LocalExecutor,
+    Progress,
+    RayExecutor,
+    Study,
+    StudyConfig,
+    build_grid,
+)
+from jedp.study.executor import Executor
 from jedp.study.grid import EVAL_SEED_OFFSET, EVAL_TARGETS, condition_eval_key, evaluation_stage, steps_trained
 from jedp.study.runner import StageRunner
 from jedp.study.stages import EVALUATE, TRAIN, Stage
@@ -83,12 +94,15 @@ def setting_ablation_stages(config: StudyConfig, names: Sequence[str]) -> list[S
     return stages
 
 
-def run_stages(stages: list[Stage], config: StudyConfig, study_dir: Path, argv: list[str]) -> dict[str, Any]:
-    """Run (or reuse) ``stages`` in the study folder ``study_dir``; return the evaluation results by stage key."""
+def run_stages(
+    stages: list[Stage], config: StudyConfig, study_dir: Path, argv: list[str], executor: Executor | None = None
+) -> dict[str, Any]:
+    """Run (or reuse) ``stages`` in the study folder ``study_dir`` with ``executor`` (default: local, in order);
+    return the evaluation results by stage key."""
     study = Study(study_dir, config.settings())
     progress = Progress(sum(s.steps for s in stages), argv)
     try:
-        outputs = LocalExecutor().run(stages, StageRunner(study, progress))
+        outputs = (executor or LocalExecutor()).run(stages, StageRunner(study, progress))
     finally:
         progress.close()
         study.save()
@@ -173,8 +187,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--n-envs", type=int, default=2, help="envs per training (pinned: results must not depend on the machine)"
     )
+    ap.add_argument(
+        "--executor",
+        choices=["local", "ray"],
+        default="local",
+        help="as jedp reproduce's: local runs the stages one after another here; ray runs each as a Ray task "
+        "(independent trainings and evaluations side by side; the jedp[ray] extra)",
+    )
+    ap.add_argument("--address", default=None, help="with --executor ray: the cluster to join, e.g. HEAD:6379")
     ap.add_argument("--out", default="benchmarks/results/baselines.md")
     args = ap.parse_args(argv)
+    if args.address is not None and args.executor != "ray":
+        ap.error("--address is for --executor ray")
+    executor = RayExecutor(address=args.address) if args.executor == "ray" else LocalExecutor()
     cmd = ["python", "benchmarks/baselines.py", *(sys.argv[1:] if argv is None else argv)]
     t0 = time.time()
     train_env, transfer_env = ANATOMY_SETS[args.anatomies]
@@ -185,14 +210,18 @@ def main(argv: list[str] | None = None) -> int:
 
     learners = config(args.learners, args.seeds)
     rows = evaluate_controllers(args.controllers, train_env, learners.steps.eval_steps, study_dir / "controllers")
-    rows.update(study_rows(run_stages(stomach_stages(learners), learners, study_dir, cmd), args.learners, args.seeds))
+    # Every learner's and ablation's stages in one executor run, so that Ray can put them side by side.
+    groups = [(learners, args.learners, stomach_stages(learners))]
     if args.ablations:
         ablations = config(args.ablations, 1)
-        rows.update(study_rows(run_stages(stomach_stages(ablations), ablations, study_dir, cmd), args.ablations, 1))
+        groups.append((ablations, args.ablations, stomach_stages(ablations)))
     if args.setting_ablations:
         jedp_only = config(["jedp"], 1)
-        evals = run_stages(setting_ablation_stages(jedp_only, args.setting_ablations), jedp_only, study_dir, cmd)
-        rows.update(study_rows(evals, args.setting_ablations, 1))
+        groups.append((jedp_only, args.setting_ablations, setting_ablation_stages(jedp_only, args.setting_ablations)))
+    stages = list({s.key: s for _, _, group in groups for s in group}.values())
+    evals = run_stages(stages, learners, study_dir, cmd, executor)
+    for cfg, names, _ in groups:
+        rows.update(study_rows(evals, names, cfg.seeds))
     b = learners.steps
     header = "\n".join(
         [

@@ -1,0 +1,49 @@
+"""``benchmarks/baselines.py``: the baselines table is made from the study folder's own stages and reused."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "benchmarks" / "baselines.py"
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(SCRIPT), *args], cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
+def test_baselines_table_from_one_run_of_every_group(tmp_path):
+    study, out = tmp_path / "study", tmp_path / "baselines.md"
+    args = ["--budget", "smoke", "--anatomies", "v0", "--seeds", "1", "--learners", "ppo"]
+    args += ["--ablations", "ppo-absolute", "--setting-ablations", "jedp-tip", "--controllers", "random"]
+    args += ["--study", str(study), "--out", str(out)]
+    first = _run(*args)
+    assert first.returncode == 0, first.stderr[-3000:]
+    table = out.read_text()
+    # One table per condition (Table I and the three Table II ones), each with every group's row.
+    assert table.count("| decision-maker |") == 4
+    for row in ("controller `random`", "PPO-RL (`ppo`)", "(`ppo-absolute`)", "JEDP-RL, features=tip"):
+        assert table.count(row) == 4, row
+    state = json.loads((study / "state.json").read_text())
+    assert {"stomach_ppo_s0", "stomach_ppo-absolute_s0", "ablation_jedp-tip_s0"} <= set(state["runs"])
+    assert len(state["evals"]) == 3 * 4
+    # A second call trains nothing and evaluates nothing: the same table from the folder's finished stages.
+    mtimes = {p: p.stat().st_mtime_ns for p in study.rglob("*.json") if p.name != "state.json"}
+    second = _run(*args)
+    assert second.returncode == 0, second.stderr[-3000:]
+    assert {p: p.stat().st_mtime_ns for p in mtimes} == mtimes
+    strip = [line for line in out.read_text().splitlines() if "this call" not in line]
+    assert strip == [line for line in table.splitlines() if "this call" not in line]
+
+
+@pytest.mark.parametrize("flag", [["--address", "HEAD:6379"], ["--executor", "dask"]])
+def test_baselines_refuses_bad_executor_options(tmp_path, flag):
+    res = _run("--study", str(tmp_path / "s"), "--out", str(tmp_path / "b.md"), *flag)
+    assert res.returncode == 2
+    assert "--address is for --executor ray" in res.stderr or "invalid choice" in res.stderr
+    assert not (tmp_path / "s").exists()
