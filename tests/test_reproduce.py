@@ -305,3 +305,31 @@ def test_the_default_study_runs_on_the_v1_anatomies(tmp_path):
     assert 0.0 <= seed["table1"]["ppo"]["SR"] <= 100.0 and seed["table1"]["ppo"]["AE"] > 0
     assert set(seed["vessel"]["ppo"]["finetuned_branch"]) >= {"upper", "lower"}
     assert "JEDP/Stomach-v1" in (tmp_path / "v1" / "report.md").read_text()
+
+
+def test_sigterm_in_an_evaluation_stops_cleanly_and_keeps_the_session(tmp_path):
+    """``kill PID`` during an evaluation, in a process started as in the background (SIGINT ignored): the
+    study unwinds, saves ``state.json`` with the stages done so far, and says how to continue."""
+    import signal
+
+    from jedp.study import KILL_AT_STEP_ENV, KILL_SIGNAL_ENV, steps_trained
+
+    out = tmp_path / "study"
+    trained = steps_trained(V0_ENVS[0], 2048, StudyConfig().n_envs)
+    env = no_videos(**{KILL_AT_STEP_ENV: str(trained + 150), KILL_SIGNAL_ENV: "SIGTERM"})
+    proc = subprocess.run(
+        [*reproduce_cmd(out), "--methods", "ppo"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )
+    assert proc.returncode == 128 + signal.SIGTERM, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == (
+        "jedp reproduce: interrupted: SIGTERM; rerun the same command to continue"
+    )
+    state = json.loads((out / "state.json").read_text())
+    assert list(state["runs"]) == ["stomach_ppo_s0"] and state["evals"] == {}
+    assert len(state["timing"]) == 1

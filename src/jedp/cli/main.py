@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 
@@ -415,16 +419,47 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM outside a training (which checkpoints on it itself): unwind like Ctrl-C, so that ``finally``
+    blocks run (a study saves ``state.json`` with its session's time) instead of the process dying."""
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Raise ``Terminated`` on SIGTERM while the command runs.
+
+    ``kill PID`` is how a study started in the background (``nohup jedp reproduce ... &``) is stopped: such
+    a process inherits SIGINT ignored, so only a training's own handler would hear ``kill -INT``.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handle(signum, frame) -> None:
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, handle)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from jedp.train.runner import TrainingInterrupted
 
     try:
-        return int(args.fn(args) or 0)
+        with sigterm_as_interrupt():
+            return int(args.fn(args) or 0)
     except TrainingInterrupted as exc:
         hint = "rerun the same command to continue" if args.command == "reproduce" else str(exc)
         print(f"jedp {args.command}: interrupted: {hint}", file=sys.stderr)
         return 128 + exc.signum
+    except Terminated:
+        hint = "; rerun the same command to continue" if args.command == "reproduce" else ""
+        print(f"jedp {args.command}: interrupted: SIGTERM{hint}", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:
         print(f"jedp {args.command}: interrupted (the last checkpoint is kept)", file=sys.stderr)
         return 130

@@ -19,7 +19,7 @@ from jedp.study.conditions import TABLE1, TABLE2, Condition
 from jedp.study.config import ANATOMY_SETS, TRAIN_ENV, TRANSFER_ENV, V0_ENVS, StudyConfig
 from jedp.study.executor import Executor, LocalExecutor, dependency_order
 from jedp.study.grid import build_grid, steps_trained
-from jedp.study.progress import KILL_AT_STEP_ENV, Progress
+from jedp.study.progress import KILL_AT_STEP_ENV, KILL_SIGNAL_ENV, Progress
 from jedp.study.ray_executor import RayExecutor
 from jedp.study.results import collect_results
 from jedp.study.run import run_study, study_info, study_session
@@ -32,6 +32,7 @@ __all__ = [
     "EVALUATE",
     "FINETUNE",
     "KILL_AT_STEP_ENV",
+    "KILL_SIGNAL_ENV",
     "KINDS",
     "TABLE1",
     "TABLE2",

@@ -7,6 +7,8 @@ import os
 #: Fault injection for the kill-and-rerun tests: the process SIGKILLs itself once the study's progress
 #: passes this many env steps (counted over all sessions, as the bar counts them).
 KILL_AT_STEP_ENV = "JEDP_TEST_KILL_AT_STEP"
+KILL_SIGNAL_ENV = "JEDP_TEST_KILL_SIGNAL"
+"""The signal (a name, e.g. ``SIGTERM``) that ``KILL_AT_STEP_ENV`` sends; ``SIGKILL`` when unset."""
 
 
 class Progress:
@@ -19,6 +21,7 @@ class Progress:
         self.argv = argv
         kill_at = os.environ.get(KILL_AT_STEP_ENV)
         self._kill_at = int(kill_at) if kill_at else None
+        self._kill_signal = os.environ.get(KILL_SIGNAL_ENV) or "SIGKILL"
 
     def stage(self, name: str) -> None:
         self.bar.set_description(name[:48])
@@ -29,7 +32,8 @@ class Progress:
             import signal
 
             self.bar.refresh()
-            os.kill(os.getpid(), signal.SIGKILL)
+            self._kill_at = None  # once: a signal the process survives (SIGTERM) must not repeat
+            os.kill(os.getpid(), signal.Signals[self._kill_signal])
 
     def close(self) -> None:
         self.bar.close()
