@@ -135,12 +135,16 @@ class FakeRay:
     def _messages(self, stage: Stage, partial: RunFiles | None, inputs) -> Iterator[Any]:
         attempt = sum(s["key"] == stage.key for s in self.submitted)
         if stage.kind == EVALUATE:
-            (run,) = inputs  # the run folder it evaluates, without checkpoints
-            assert "model.zip" in run.files and "checkpoints/latest.json" not in run.files
+            if "controller" in stage.params:
+                assert inputs == ()  # a controller's evaluation reads no run
+            else:
+                (run,) = inputs  # the run folder it evaluates, without checkpoints
+                assert "model.zip" in run.files and "checkpoints/latest.json" not in run.files
             yield ("steps", stage.steps)
             if stage.key in self.fail:
                 yield _RayTaskError(ValueError(f"{stage.key} failed"))
-            body = {"run_dir": "/worker/tmp/run", "overall": {"SR": 50.0}, "per_branch": None}
+            run_dir = None if "controller" in stage.params else "/worker/tmp/run"
+            body = {"run_dir": run_dir, "overall": {"SR": 50.0}, "per_branch": None}
             self.finished.add(stage.key)
             yield ("result", json.dumps(body).encode())
             return
@@ -197,7 +201,7 @@ def _drive(out: Path, ray: FakeRay, config: StudyConfig) -> tuple[dict[str, Any]
 
 
 def test_driver_runs_the_dag_and_writes_artifacts_like_the_local_executor(tmp_path):
-    config = StudyConfig(budget="smoke", seeds=2, methods=("ppo",), n_envs=4)
+    config = StudyConfig(budget="smoke", seeds=2, methods=("ppo",), controllers=("random",), n_envs=4)
     out = tmp_path / "study"
     ray = FakeRay(lose={"stomach_ppo_s1"})
     outputs, progress, stages = _drive(out, ray, config)
@@ -235,7 +239,8 @@ def test_driver_runs_the_dag_and_writes_artifacts_like_the_local_executor(tmp_pa
         assert train["finetune_from"] == (state["runs"][source] if source else None)
     for key, path in state["evals"].items():
         assert Path(path) == out / "evals" / f"{key}.json"
-        assert json.loads(Path(path).read_text())["run_dir"] == state["runs"][by_key[key].inputs["run_dir"]]
+        evaluated = by_key[key].inputs.get("run_dir")  # a controller's evaluation has none, and keeps None
+        assert json.loads(Path(path).read_text())["run_dir"] == (state["runs"][evaluated] if evaluated else None)
 
     # Run again: everything is recorded as done, so nothing is submitted and the bar is full at once.
     again = FakeRay()
@@ -364,7 +369,8 @@ def test_ray_study_folder_holds_every_stage(studies):
     for key, path in state["evals"].items():
         assert Path(path) == out / "evals" / f"{key}.json"
         ours, theirs = (json.loads(Path(p).read_text()) for p in (path, ref_state["evals"][key]))
-        assert ours["run_dir"] == state["runs"][by_key[key].inputs["run_dir"]]
+        evaluated = by_key[key].inputs.get("run_dir")  # none for a controller
+        assert ours["run_dir"] == (state["runs"][evaluated] if evaluated else None)
         for e in (ours, theirs):
             del e["run_dir"], e["code_version"]  # paths; and a commit between the runs changes the version
         assert _same(ours, theirs), key

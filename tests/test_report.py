@@ -449,3 +449,38 @@ def test_render_writes_the_report_and_a_summary_with_every_comparison(tmp_path, 
     md = (tmp_path / "report.md").read_text()
     assert "| Table I | FrameStack-PPO |" in md and (tmp_path / "report.html").exists()
     assert not (tmp_path / "fig3a_training_curves.png").exists()
+
+
+def test_controllers_get_rows_and_comparisons_but_no_training(tmp_path, info):
+    """``--methods ppo jedp jacobian``: the controller has a row in Table I, each Table II table and the vessel
+    table (zero-shot only), JEDP-RL is compared with it in every evaluation but the fine-tuned one, and the
+    training sections and figures stay the methods'."""
+    from jedp.report.study_data import controllers_in, methods_in
+    from jedp.report.study_report import render
+
+    results = _seeded_results(tmp_path, METHODS, 5, {"ppo": [1, 2, 0, 3], "jedp": [3, 4, 2, 4]})
+    branch = {"upper": {"SR": 25.0}, "lower": {"SR": 0.0}}
+    for seed in results["seeds"]:  # a controller: evaluations on every seed's sequence, no runs
+        ev = _target_metrics([0, 1, 0, 1])
+        seed["table1"]["jacobian"] = ev
+        for c in TABLE2:
+            seed["table2"][c.key]["jacobian"] = ev
+        seed["vessel"]["jacobian"] = {"zero_shot": ev, "zero_shot_branch": branch}
+    assert methods_in(results) == METHODS and controllers_in(results) == ("jacobian",)
+    data = StudyData.from_results(results)
+    assert data.methods == METHODS and data.evaluated == (*METHODS, "jacobian")
+    paper = paper_values()
+    md = mdown.markdown(tmp_path, data, paper, cl.claims(data, paper), [], info)
+    assert sum(line.startswith("| controller `jacobian` |") for line in md) == 1 + len(TABLE2) + 1
+    vessel_row = next(line for line in md if line.startswith("| controller `jacobian` | 12.5"))
+    assert "(upper 25.0 [25.0, 25.0] / lower 0.0 [0.0, 0.0]) | n/a |" in vessel_row
+    assert not any(line.startswith("| controller `jacobian` |") for line in mdown.convergence_table(data))
+    vs = [c for c in cl.comparisons(data) if c.method == "controller `jacobian`"]
+    assert [c.evaluation for c in vs] == ["Table I", *(f"Table II {c.key}" for c in TABLE2), "vessel zero-shot"]
+    assert {c.sr_verdict for c in vs} == {"supported"} and {c.ae_verdict for c in vs} == {"supported"}
+    (tmp_path / "report").mkdir()
+    summary = render(tmp_path / "report", results, {**info, "seeds": 5}, [], figures=True)
+    assert {c["method"] for c in summary["comparisons"]} == {"PPO-RL", "controller `jacobian`"}
+    fig = figs.fig3b(data, paper)
+    assert [t.get_text() for t in fig.axes[0].get_xticklabels()] == ["PPO-RL", "JEDP-RL"]
+    plt.close(fig)

@@ -333,3 +333,66 @@ def test_sigterm_in_an_evaluation_stops_cleanly_and_keeps_the_session(tmp_path):
     state = json.loads((out / "state.json").read_text())
     assert list(state["runs"]) == ["stomach_ppo_s0"] and state["evals"] == {}
     assert len(state["timing"]) == 1
+
+
+def test_controllers_join_the_grid_as_evaluations_without_inputs():
+    """``StudyConfig.controllers``: per seed, each controller's Table I, Table II and zero-shot evaluations on
+    that seed's sequence, after the methods' stages; nothing trained, and without controllers nothing changes
+    (old folders resume: no ``controllers`` setting, the same stages)."""
+    from jedp.study import StudyConfig, build_grid
+
+    base = StudyConfig(budget="smoke", seeds=2, methods=("ppo",))
+    with_ctrl = StudyConfig(budget="smoke", seeds=2, methods=("ppo",), controllers=("random", "jacobian"))
+    plain, stages = build_grid(base), build_grid(with_ctrl)
+    assert "controllers" not in base.settings() and with_ctrl.settings()["controllers"] == ["random", "jacobian"]
+    ctrl = [s for s in stages if s.method in ("random", "jacobian")]
+    assert [s for s in stages if s not in ctrl] == plain
+    assert len(ctrl) == 2 * 2 * (1 + len(TABLE2) + 1)
+    for s in ctrl:
+        assert s.kind == EVALUATE and s.deps == () and s.params["controller"] == s.method
+        assert s.params["seed"] == 1000 + s.seed and s.params["target_list"] == "B"
+        assert s.params["env_id"] == (TRANSFER_ENV if s.condition == "zero_shot" else TRAIN_ENV)
+    assert [s.condition for s in ctrl if s.method == "random" and s.seed == 1] == [
+        "table1",
+        *[c.key for c in TABLE2],
+        "zero_shot",
+    ]
+    # Each seed's controller stages come after that seed's methods' stages, before the next seed's.
+    keys = [s.key for s in stages]
+    assert keys.index("table1_random_s0") > keys.index("vessel_finetuned_ppo_s0")
+    assert keys.index("table1_random_s0") < keys.index("stomach_ppo_s1")
+    with pytest.raises(ValueError, match="unknown controller"):
+        StudyConfig(controllers=("nope",))
+    with pytest.raises(ValueError, match="distinct"):
+        StudyConfig(controllers=("random", "random"))
+
+
+def test_reproduce_splits_methods_from_controllers(tmp_path):
+    proc = subprocess.run(
+        [*reproduce_cmd(tmp_path / "s"), "--methods", "random"], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 2 and "at least one method to train" in proc.stderr
+    assert not (tmp_path / "s" / "state.json").exists()
+
+
+def test_a_study_with_a_controller_reports_it_beside_the_methods(tmp_path):
+    """``--methods jedp random``: the controller is evaluated on the seed's sequences (no run folder), gets a
+    row in every table, and JEDP-RL is compared with it."""
+    out = tmp_path / "study"
+    cmd = [*reproduce_cmd(out), "--methods", "jedp", "random"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900, env=no_videos())
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    res = json.loads((out / "results.json").read_text())
+    (seed,) = res["seeds"]
+    assert set(seed["runs"]) == {"jedp", "vessel_jedp"} and res["info"]["controllers"] == ["random"]
+    assert set(seed["table1"]) == {"jedp", "random"} and seed["table1"]["random"]["SR"] == 0.0
+    assert all(set(seed["table2"][c.key]) == {"jedp", "random"} for c in TABLE2)
+    assert list(seed["vessel"]["random"]) == ["zero_shot", "zero_shot_branch"]
+    random_eval = json.loads((out / "evals" / "table1_random_s0.json").read_text())
+    assert random_eval["controller"] == "random" and random_eval["run_dir"] is None
+    lines = (out / "report.md").read_text().splitlines()
+    # A row in Table I, each Table II table and the vessel table; a comparison in each but the fine-tuned one.
+    assert sum(line.startswith("| controller `random` |") for line in lines) == 1 + len(TABLE2) + 1
+    assert sum(" | controller `random` | " in line and not line.startswith("| controller") for line in lines) == (
+        1 + len(TABLE2) + 1
+    )

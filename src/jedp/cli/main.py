@@ -215,11 +215,18 @@ def cmd_reproduce(args) -> int:
         print(f"jedp reproduce: error: {exc}", file=sys.stderr)
         return 2
 
+    from jedp.controllers import CONTROLLERS
+
     train_env, transfer_env = ANATOMY_SETS[args.anatomies]
+    names = args.methods or default_study_methods()
+    methods = tuple(n for n in names if n not in CONTROLLERS)
+    if not methods:
+        raise ValueError(f"--methods needs at least one method to train besides the controllers {list(names)}")
     config = StudyConfig(
         budget=args.budget,
         seeds=args.seeds,
-        methods=tuple(args.methods or default_study_methods()),
+        methods=methods,
+        controllers=tuple(n for n in names if n in CONTROLLERS),
         train_env=train_env,
         transfer_env=transfer_env,
         n_envs=args.n_envs,
@@ -393,7 +400,8 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="+",
         default=None,
         metavar="METHOD",
-        help="registered methods to train and compare (default: the paper's, ppo and jedp)",
+        help="registered methods to train and compare, and non-learning controllers to evaluate beside them "
+        "(jedp.controllers: every seed's evaluation sequences, no training; default: the paper's, ppo and jedp)",
     )
     rp.add_argument(
         "--anatomies",

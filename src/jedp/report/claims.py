@@ -2,8 +2,8 @@
 other method of the study.
 
 The paper's claims compare JEDP-RL with PPO-RL, as the paper does. ``comparisons`` sets JEDP-RL beside
-every other method that ran (PPO-RL and any baseline), evaluation by evaluation, under the same verdict
-rule (``jedp.report.stats.verdict``).
+every other method and controller that ran (PPO-RL, any baseline), evaluation by evaluation, under the same
+verdict rule (``jedp.report.stats.verdict``).
 """
 
 from __future__ import annotations
@@ -12,10 +12,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from jedp.methods import get_method
 from jedp.report import paper as pt
 from jedp.report.stats import Scores, cell, fmt_interval, probability_of_improvement, verdict
-from jedp.report.study_data import Getter, StudyData, table1, table2, vessel_finetuned, vessel_zero_shot
+from jedp.report.study_data import Getter, StudyData, label, table1, table2, vessel_finetuned, vessel_zero_shot
 
 
 class Claim(NamedTuple):
@@ -160,20 +159,21 @@ def claims(data: StudyData, paper: dict) -> list[Claim]:
 
 
 def comparisons(data: StudyData, reference: str = "jedp") -> list[Comparison]:
-    """``reference`` (JEDP-RL) against every other method in every evaluation; none without it.
+    """``reference`` (JEDP-RL) against every other method and controller in every evaluation; none without it.
 
-    Per evaluation and method X: the per-seed difference reference - X on SR and AE with its CI (paired by
-    seed, stratified by target where the results allow), rliable's P(reference better than X) over seeds
-    and targets with its CI, and the verdict under the claims' rule (SR higher, AE lower is better).
+    Per evaluation and method or controller X (a controller runs every seed's evaluation sequence, so it
+    pairs by seed too; it has no fine-tuned evaluation): the per-seed difference reference - X on SR and AE
+    with its CI (paired by seed, stratified by target where the results allow), rliable's P(reference better
+    than X) over seeds and targets with its CI, and the verdict under the claims' rule (SR higher, AE lower is better).
     """
     if reference not in data.methods:
         return []
     out = []
     for name, g in data.evaluations():
-        for m in data.methods:
+        for m in data.rows_of(name):
             if m == reference:
                 continue
-            row = [name, get_method(m).label]
+            row = [name, label(m)]
             for k, direction, digits in (("SR", +1, 1), ("AE", -1, 2)):
                 diff = data.diff_scores(g, k, reference, m)
                 x, y = data.target_scores(g, reference, k), data.target_scores(g, m, k)

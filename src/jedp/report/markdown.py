@@ -4,12 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from jedp.methods import get_method
 from jedp.report import paper as pt
 from jedp.report.claims import Comparison
 from jedp.report.claims import comparisons as make_comparisons
 from jedp.report.stats import IQM_MIN_SEEDS, cell, fmt_interval, iqm, method_text, rule_text
-from jedp.report.study_data import Getter, StudyData, table1, table2, vessel_finetuned, vessel_zero_shot
+from jedp.report.study_data import Getter, StudyData, label, table1, table2, vessel_finetuned, vessel_zero_shot
 
 METRICS = ("SR", "AE", "NS", "TL")
 
@@ -33,19 +32,19 @@ def _iqm(data: StudyData, getter: Getter, m: str, k: str, digits: int) -> str:
 
 
 def metrics_table(data: StudyData, getter: Getter, paper_rows: dict, ym: float) -> list[str]:
-    """Markdown rows of SR/AE/NS/TL per method for one evaluation, beside the paper's values."""
+    """Markdown rows of SR/AE/NS/TL per method and controller for one evaluation, beside the paper's values."""
     with_iqm = _with_iqm(data)
     lines = [
         "| Policy | YM | SR [%] | AE [mm] | NS | TL per decision [mm] | TL per substep [mm] (probes) | "
         "distinct episodes | " + ("IQM SR [%] / AE [mm] | " if with_iqm else "") + "paper SR / AE / NS / TL |",
         "|---|---|---|---|---|---|---|---|" + ("---|" if with_iqm else "") + "---|",
     ]
-    for m in data.methods:
+    for m in data.evaluated:
         keys = (*METRICS, "TL_probe", "TL_decision", "distinct", "episodes")
         v = {k: data.scores(getter, m, k) for k in keys}
         iqm_cell = f"{_iqm(data, getter, m, 'SR', 1)} / {_iqm(data, getter, m, 'AE', 2)} | " if with_iqm else ""
         lines.append(
-            f"| {get_method(m).label} | {ym:g} | {cell(v['SR'])} | {cell(v['AE'], 2)} | {cell(v['NS'])} | "
+            f"| {label(m)} | {ym:g} | {cell(v['SR'])} | {cell(v['AE'], 2)} | {cell(v['NS'])} | "
             f"{cell(v['TL_decision'])} | {cell(v['TL'])} ({cell(v['TL_probe'])}) | "
             f"{cell(v['distinct'], 0)} of {cell(v['episodes'], 0)} | {iqm_cell}{_paper_row(paper_rows.get(m))} |"
         )
@@ -54,7 +53,7 @@ def metrics_table(data: StudyData, getter: Getter, paper_rows: dict, ym: float) 
 
 def _by_method(values: dict[str, list], methods, digits: int = 1) -> str:
     """ "PPO-RL 1800, JEDP-RL 2000": one cell per method."""
-    return ", ".join(f"{get_method(m).label} {cell(values[m], digits)}" for m in methods)
+    return ", ".join(f"{label(m)} {cell(values[m], digits)}" for m in methods)
 
 
 def _training(data: StudyData, paper: dict) -> str:
@@ -81,7 +80,7 @@ def convergence_table(data: StudyData) -> list[str]:
     ]
     for m in data.methods:
         per_seed = ", ".join(_steps(c) for c in data.conv[m])
-        lines.append(f"| {get_method(m).label} | {per_seed} | {cell(data.conv[m], 0)} | {cell(data.ns_after[m])} |")
+        lines.append(f"| {label(m)} | {per_seed} | {cell(data.conv[m], 0)} | {cell(data.ns_after[m])} |")
     return lines
 
 
@@ -107,12 +106,13 @@ def _comparisons(data: StudyData, rows: list[Comparison]) -> list[str]:
         return ["JEDP-RL is not in this study: no comparison with the other methods.", ""]
     if not rows:
         return ["JEDP-RL is the only method in this study: nothing to compare it with.", ""]
-    others = ", ".join(get_method(m).label for m in data.methods if m != "jedp")
+    others = ", ".join(label(m) for m in data.evaluated if m != "jedp")
     return [
         "### JEDP-RL against every other method in the study",
         "",
-        f"Every evaluation, JEDP-RL against each other method ({others}). The difference is JEDP-RL minus the "
-        "method, per seed, with its 95 % CI; P(JEDP-RL > X) is rliable's probability of improvement (on AE: "
+        f"Every evaluation, JEDP-RL against each other method and controller ({others}). The difference is "
+        "JEDP-RL minus the other, per seed (a controller runs every seed's evaluation sequence), with its "
+        "95 % CI; P(JEDP-RL > X) is rliable's probability of improvement (on AE: "
         "that JEDP-RL's error is lower) with its 95 % CI; the verdict follows the rule above.",
         "",
         *comparison_table(rows),
@@ -202,9 +202,15 @@ def markdown(
             else ""
         )
         md.append(
-            f"| {get_method(m).label} | {cell(zs)} | {cell(ft)} | "
+            f"| {label(m)} | {cell(zs)} | {cell(ft)} | "
             f"{cell(up)} / {cell(lo)} | {cell(ratios, 2)} | {cell(data.best_len[m])} |{iqm_cell}"
         )
+    for m in data.controllers:  # zero-shot only: a controller is not trained, so not fine-tuned either
+        zs = data.scores(vessel_zero_shot, m, "SR")
+        up, lo = data.branch_sr(m, "zero_shot", "upper"), data.branch_sr(m, "zero_shot", "lower")
+        iqm_cell = f" {_iqm(data, vessel_zero_shot, m, 'SR', 1)} / n/a |" if _with_iqm(data) else ""
+        branches = f"upper {cell(up)} / lower {cell(lo)}"
+        md.append(f"| {label(m)} | {cell(zs)} ({branches}) | n/a | n/a | n/a | n/a |{iqm_cell}")
     md += [
         "",
         pt.vessel_note(paper),

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from jedp.methods import METHODS
 from jedp.report.stats import Scores
 from jedp.runs import read_episodes
 from jedp.runs.convergence import detect_convergence, smooth
@@ -54,8 +55,20 @@ def target_parts(metrics: dict, key: str) -> tuple[np.ndarray, np.ndarray] | Non
 
 
 def methods_in(results: dict) -> tuple[str, ...]:
-    """The methods the study ran, in its order."""
-    return tuple(results["seeds"][0]["table1"])
+    """The methods the study trained, in its order."""
+    first = results["seeds"][0]
+    return tuple(m for m in first["table1"] if m in first["runs"])
+
+
+def controllers_in(results: dict) -> tuple[str, ...]:
+    """The non-learning controllers the study evaluated (rows without a training run), in its order."""
+    first = results["seeds"][0]
+    return tuple(m for m in first["table1"] if m not in first["runs"])
+
+
+def label(name: str) -> str:
+    """A row's name: the method's label from its registry entry, or the controller's registry name."""
+    return METHODS[name].label if name in METHODS else f"controller `{name}`"
 
 
 def curve(run_dir: str, key: str = "reward") -> tuple[np.ndarray, np.ndarray]:
@@ -106,7 +119,11 @@ def vessel_zero_shot(s: dict) -> dict:
 
 
 def vessel_finetuned(s: dict) -> dict:
-    return {m: v["finetuned"] for m, v in s["vessel"].items()}
+    return {m: v["finetuned"] for m, v in s["vessel"].items() if "finetuned" in v}
+
+
+FINETUNED_ONLY = ("vessel fine-tuned",)
+"""Evaluations of trained methods only: a controller has nothing to fine-tune."""
 
 
 @dataclass
@@ -131,6 +148,8 @@ class StudyData:
     """Transfer zero-shot SR per method."""
     finetuned: dict[str, list[float]]
     """Transfer fine-tuned SR per method."""
+    controllers: tuple[str, ...] = ()
+    """Non-learning controllers evaluated beside the methods (Table I, II, transfer zero-shot; no runs)."""
 
     @property
     def n_seeds(self) -> int:
@@ -139,8 +158,13 @@ class StudyData:
 
     @property
     def methods(self) -> tuple[str, ...]:
-        """The methods in the results, in the study's order."""
+        """The trained methods in the results, in the study's order."""
         return tuple(self.runs)
+
+    @property
+    def evaluated(self) -> tuple[str, ...]:
+        """Every row of the evaluation tables: the methods, then the controllers."""
+        return (*self.methods, *self.controllers)
 
     @property
     def conditions(self) -> tuple[str, ...]:
@@ -154,7 +178,7 @@ class StudyData:
         ``stored``: an earlier report's ``results.json``, whose training numbers stand in for run folders
         that were not kept (a re-rendered report whose episode logs are gone keeps its numbers).
         """
-        seeds, methods = results["seeds"], methods_in(results)
+        seeds, methods, controllers = results["seeds"], methods_in(results), controllers_in(results)
         runs = {m: [s["runs"][m] for s in seeds] for m in methods}
         vruns = {m: [s["runs"][f"vessel_{m}"] for s in seeds] for m in methods}
 
@@ -180,18 +204,25 @@ class StudyData:
                 m: per_run("best_episode_length_vessel", m, vruns[m], lambda i, r: best_episode_length(r))
                 for m in methods
             },
-            zero_shot={m: [s["vessel"][m]["zero_shot"]["SR"] for s in seeds] for m in methods},
+            zero_shot={m: [s["vessel"][m]["zero_shot"]["SR"] for s in seeds] for m in (*methods, *controllers)},
             finetuned={m: [s["vessel"][m]["finetuned"]["SR"] for s in seeds] for m in methods},
+            controllers=controllers,
         )
 
     def evaluations(self) -> list[tuple[str, Getter]]:
-        """Every evaluation of the study, named as in the claims: Table I, each Table II condition, vessel."""
+        """Every evaluation of the study, named as in the claims: Table I, each Table II condition, vessel.
+
+        Controllers take part in all but ``vessel fine-tuned`` (``FINETUNED_ONLY``: they are not trained)."""
         return [
             ("Table I", table1),
             *((f"Table II {c}", table2(c)) for c in self.conditions),
             ("vessel zero-shot", vessel_zero_shot),
             ("vessel fine-tuned", vessel_finetuned),
         ]
+
+    def rows_of(self, evaluation: str) -> tuple[str, ...]:
+        """The methods and controllers with results in ``evaluation`` (a name from ``evaluations``)."""
+        return self.methods if evaluation in FINETUNED_ONLY else self.evaluated
 
     def scores(self, getter: Getter, m: str, k: str) -> Scores:
         """Metric ``k`` of method ``m`` per seed, stratified by target where every seed's targets add up."""

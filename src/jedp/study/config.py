@@ -5,7 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from jedp.methods import get_method
+from jedp.controllers import CONTROLLERS
+from jedp.methods import METHODS, get_method
 from jedp.methods.registry import default_study_methods
 from jedp.runs.config import ROLLOUTS
 from jedp.study.budgets import BUDGETS, Budget
@@ -42,6 +43,10 @@ class StudyConfig:
     n_envs: int = 2
     """Parallel envs of each training run. Pinned, not the machine's cores: the env count changes PPO's
     rollouts, so a study must give the same results on a laptop, a cluster driver or a Ray worker."""
+    controllers: tuple[str, ...] = ()
+    """Registered non-learning controllers (``jedp.controllers``) to evaluate beside the methods: each in Table I,
+    Table II and the transfer anatomy zero-shot, on every seed's evaluation sequence (no training, no
+    fine-tuning), so their rows are paired by seed with the methods' in the statistics."""
     rollout: str = "lockstep"
     """Rollout collection of every training (``TrainConfig.rollout``): ``lockstep`` (SB3's) or ``async`` (one
     policy-and-step loop per env, observation statistics frozen within a rollout; PPO methods only)."""
@@ -61,6 +66,13 @@ class StudyConfig:
             method = get_method(m)  # a one-line error naming the registered methods
             if self.rollout == "async" and method.algorithm != "stable_baselines3.PPO":
                 raise ValueError(f"rollout 'async' is built for PPO; method {m!r} uses {method.algorithm}")
+        if len(set(self.controllers)) != len(self.controllers):
+            raise ValueError(f"controllers must be distinct, got {self.controllers}")
+        for c in self.controllers:
+            if c not in CONTROLLERS:
+                raise ValueError(f"unknown controller {c!r}; registered: {', '.join(CONTROLLERS)}")
+            if c in METHODS:  # stage keys and result rows are named by method or controller alone
+                raise ValueError(f"{c!r} names both a method and a controller")
 
     @property
     def steps(self) -> Budget:
@@ -75,6 +87,7 @@ class StudyConfig:
             "train_env": self.train_env,
             "transfer_env": self.transfer_env,
             "n_envs": self.n_envs,
-            # Only when not the default, so that folders from before the option resume.
+            # Only when not the default (none, lockstep), so that folders from before the option resume.
+            **({"controllers": list(self.controllers)} if self.controllers else {}),
             **({"rollout": self.rollout} if self.rollout != "lockstep" else {}),
         }

@@ -63,11 +63,31 @@ def evaluation_stage(
     )
 
 
+def controller_evaluation_stage(
+    key: str, controller: str, env_id: str, condition: str, seed: int, eval_steps: int, **env_kwargs
+) -> Stage:
+    """Evaluate the registered ``controller`` in ``env_id`` (targetlist_B) on seed ``seed``'s sequence: no inputs."""
+    params = {
+        "controller": controller,
+        "env_id": env_id,
+        "target_list": EVAL_TARGETS,
+        "total_steps": eval_steps,
+        "seed": EVAL_SEED_OFFSET + seed,
+        **env_kwargs,
+    }
+    return Stage(EVALUATE, key, params, steps=eval_steps, method=controller, seed=seed, condition=condition)
+
+
+def zero_shot_key(name: str, seed: int) -> str:
+    return f"vessel_zeroshot_{name}_s{seed}"
+
+
 def build_grid(config: StudyConfig) -> list[Stage]:
     """Every stage of the study, each after the stages it depends on.
 
     The order is the order a single process runs them in (and the progress bar counts): per seed, every
-    method's training first, then per method Table I, Table II, transfer zero-shot, fine-tune, fine-tuned.
+    method's training first, then per method Table I, Table II, transfer zero-shot, fine-tune, fine-tuned,
+    then per controller Table I, Table II and transfer zero-shot.
     Stage keys are those of earlier ``state.json`` files, so old report folders resume.
     """
     b = config.steps
@@ -87,7 +107,7 @@ def build_grid(config: StudyConfig) -> list[Stage]:
             for c in (TABLE1, *TABLE2):
                 key = condition_eval_key(c.key, m, seed)
                 stages.append(evaluation_stage(key, run, config.train_env, c.key, **ev, **c.env_kwargs))
-            stages.append(evaluation_stage(f"vessel_zeroshot_{m}_s{seed}", run, config.transfer_env, ZERO_SHOT, **ev))
+            stages.append(evaluation_stage(zero_shot_key(m, seed), run, config.transfer_env, ZERO_SHOT, **ev))
             params = {
                 **common,
                 "method": m,
@@ -99,4 +119,10 @@ def build_grid(config: StudyConfig) -> list[Stage]:
                 Stage(FINETUNE, ft, params, inputs={"finetune_from": run}, steps=finetuned, method=m, seed=seed)
             )
             stages.append(evaluation_stage(f"vessel_finetuned_{m}_s{seed}", ft, config.transfer_env, FINETUNED, **ev))
+        for c in config.controllers:
+            ev = {"seed": seed, "eval_steps": b.eval_steps}
+            for cond in (TABLE1, *TABLE2):
+                key = condition_eval_key(cond.key, c, seed)
+                stages.append(controller_evaluation_stage(key, c, config.train_env, cond.key, **ev, **cond.env_kwargs))
+            stages.append(controller_evaluation_stage(zero_shot_key(c, seed), c, config.transfer_env, ZERO_SHOT, **ev))
     return stages

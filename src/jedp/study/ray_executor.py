@@ -398,7 +398,8 @@ class _Driver:
         if stage.kind == EVALUATE:
             assert isinstance(payload, bytes)
             result = json.loads(payload)
-            result["run_dir"] = self.outputs[stage.inputs["run_dir"]]  # the driver's copy, as locally
+            if "run_dir" in stage.inputs:  # a controller's evaluation has none
+                result["run_dir"] = self.outputs[stage.inputs["run_dir"]]  # the driver's copy, as locally
             path = self.runner.eval_path(stage.key)
             path.parent.mkdir(parents=True, exist_ok=True)
             write_atomic(path, json.dumps(result, indent=1, default=float))

@@ -71,6 +71,7 @@ def study_info(config: StudyConfig, wall_s_total: float, argv: list[str]) -> dic
         "budget_steps": asdict(config.steps),
         "seeds": config.seeds,
         "methods": list(config.methods),
+        "controllers": list(config.controllers),
         "train_env": config.train_env,
         "transfer_env": config.transfer_env,
         "conditions": {"table1": TABLE1.to_dict(), "table2": [c.to_dict() for c in TABLE2]},

@@ -101,12 +101,18 @@ class StageRunner:
         return str(run)
 
     def evaluate(self, key: str, kwargs: Mapping[str, Any]) -> dict[str, Any]:
-        """``evaluate_run(**kwargs)`` into ``evals/KEY.json``; return its result."""
-        from jedp.evaluate.evaluate import evaluate_run
+        """``evaluate_run(**kwargs)`` (or, with a ``controller`` argument, ``evaluate_controller``) into
+        ``evals/KEY.json``; return its result."""
+        from jedp.evaluate.evaluate import evaluate_controller, evaluate_run
 
         self.progress.stage(f"evaluate {key}")
         out = self.eval_path(key)
-        res = evaluate_run(out=out, progress=False, on_step=self.progress.advance_steps, **kwargs)
+        common = {"out": out, "progress": False, "on_step": self.progress.advance_steps}
+        kwargs = dict(kwargs)
+        if "controller" in kwargs:
+            res = evaluate_controller(kwargs.pop("controller"), **common, **kwargs)
+        else:
+            res = evaluate_run(**common, **kwargs)
         self.record_eval(key, out)
         return res
 

@@ -8,8 +8,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-GROWABLE = ("seeds", "methods")
-"""Settings a study folder may change between sessions: finished seeds' and methods' stages are reused."""
+GROWABLE = ("seeds", "methods", "controllers")
+"""Settings a study folder may change between sessions: finished seeds', methods' and controllers' stages are
+reused."""
 
 
 class Study:
