@@ -24,9 +24,10 @@ from jedp.study.runner import StageRunner
 
 SEEDS, METHODS = 2, ("ppo",)
 STUDY_ARGS = ["--budget", "smoke", "--anatomies", "v0", "--seeds", str(SEEDS), "--methods", *METHODS]
-# The driver of the Ray runs: a 2-CPU local cluster, then the CLI (which uses the initialised Ray).
+# The driver of the Ray runs: a fresh 2-CPU local instance (address 'local': never a cluster that `ray start`
+# left running on this machine), then the CLI (which uses the initialised Ray).
 RAY_DRIVER = (
-    "import sys, ray; ray.init(num_cpus=2, include_dashboard=False); from jedp.cli.main import main; "
+    "import sys, ray; ray.init(address='local', num_cpus=2, include_dashboard=False); from jedp.cli.main import main; "
     "sys.exit(main(sys.argv[1:]))"
 )
 
