@@ -3,7 +3,8 @@
 Rows, each evaluated on the study's 10,000-step targetlist_B sequence (the budget's ``eval_steps``):
 
 * every registered non-learning controller (``jedp.controllers``): deterministic given the sequence's seed,
-  so one evaluation per condition;
+  so one evaluation per condition and sequence, on ``--controller-seeds`` of the learners' sequences (default
+  1: seed 0's), through the study's own controller stages (as ``jedp reproduce --methods ... CONTROLLER``);
 * the learners (PPO-RL, JEDP-RL, ``recurrent-ppo``, ``framestack-ppo``, ``jedp-adaptive``) with ``--seeds``
   training seeds each (95 % CIs over seeds: ``jedp.report.stats.cell``);
 * the other JEDP ablations with one seed: the registered ``jedp-drift``, ``ppo-absolute``, ``jedp-absolute``,
@@ -22,8 +23,8 @@ same command after an interruption.
 from __future__ import annotations
 
 import argparse
-import json
 import platform
+import shutil
 import sys
 import time
 from collections.abc import Sequence
@@ -32,7 +33,6 @@ from typing import Any
 
 import jedp
 from jedp.controllers import CONTROLLERS
-from jedp.evaluate.evaluate import evaluate_controller
 from jedp.methods import get_method
 from jedp.report.stats import cell
 from jedp.runs.config import default_jacobian_settings
@@ -48,7 +48,13 @@ from jedp.study import (
     build_grid,
 )
 from jedp.study.executor import Executor
-from jedp.study.grid import EVAL_SEED_OFFSET, EVAL_TARGETS, condition_eval_key, evaluation_stage, steps_trained
+from jedp.study.grid import (
+    EVAL_SEED_OFFSET,
+    condition_eval_key,
+    controller_evaluation_stage,
+    evaluation_stage,
+    steps_trained,
+)
 from jedp.study.runner import StageRunner
 from jedp.study.stages import EVALUATE, TRAIN, Stage
 
@@ -100,6 +106,7 @@ def run_stages(
     """Run (or reuse) ``stages`` in the study folder ``study_dir`` with ``executor`` (default: local, in order);
     return the evaluation results by stage key."""
     study = Study(study_dir, config.settings())
+    adopt_cached_controllers(study, [s for s in stages if "controller" in s.params])
     progress = Progress(sum(s.steps for s in stages), argv)
     try:
         outputs = (executor or LocalExecutor()).run(stages, StageRunner(study, progress))
@@ -109,34 +116,41 @@ def run_stages(
     return {s.key: outputs[s.key] for s in stages if s.kind == EVALUATE}
 
 
-def cached(path: Path, compute) -> dict[str, Any]:
-    """The JSON at ``path``, computed (and written there by ``compute``) when it does not exist yet."""
-    if path.exists():
-        return json.loads(path.read_text())
-    return compute(path)
+def controller_stages(config: StudyConfig, names: Sequence[str], seeds: int) -> list[Stage]:
+    """The study's own evaluation stages of each controller in Table I and II, on seeds 0 .. seeds-1's sequences
+    (``jedp reproduce --methods ... CONTROLLER`` runs the same stages, and the transfer anatomy's too)."""
+    return [
+        controller_evaluation_stage(
+            condition_eval_key(c.key, name, s),
+            name,
+            config.train_env,
+            c.key,
+            s,
+            config.steps.eval_steps,
+            **c.env_kwargs,
+        )
+        for s in range(seeds)
+        for name in names
+        for c in CONDITIONS
+    ]
 
 
-def evaluate_controllers(names: Sequence[str], env_id: str, eval_steps: int, out: Path) -> dict[str, list[dict]]:
-    """Each controller in each condition (one deterministic sequence): name -> [overall metrics per condition]."""
-    rows = {}
-    for name in names:
-        rows[name] = []
-        for cond in CONDITIONS:
-            res = cached(
-                out / f"controller_{name}_{cond.key}.json",
-                lambda path, name=name, cond=cond: evaluate_controller(
-                    name,
-                    env_id=env_id,
-                    target_list=EVAL_TARGETS,
-                    total_steps=eval_steps,
-                    seed=EVAL_SEED_OFFSET,
-                    out=path,
-                    progress=True,
-                    **cond.env_kwargs,
-                ),
-            )
-            rows[name].append([res["overall"]])
-    return rows
+def adopt_cached_controllers(study: Study, stages: Sequence[Stage]) -> int:
+    """Record the controller evaluations an earlier version of this script cached in ``STUDY/controllers``
+    (``controller_NAME_CONDITION.json``: seed 0's sequence, the same evaluation as the study's stage) as those
+    stages' results, so they are not run again; return how many it adopted."""
+    adopted = 0
+    for stage in stages:
+        legacy = study.out / "controllers" / f"controller_{stage.method}_{stage.condition}.json"
+        if stage.seed != 0 or stage.key in study.state["evals"] or not legacy.exists():
+            continue
+        path = study.out / "evals" / f"{stage.key}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(legacy, path)
+        study.state["evals"][stage.key] = str(path)
+        adopted += 1
+    study.save()
+    return adopted
 
 
 def study_rows(evals: dict[str, Any], methods: Sequence[str], seeds: int) -> dict[str, list[list[dict]]]:
@@ -185,6 +199,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--setting-ablations", nargs="*", default=list(SETTING_ABLATIONS), choices=list(SETTING_ABLATIONS))
     ap.add_argument("--controllers", nargs="*", default=list(CONTROLLERS))
     ap.add_argument(
+        "--controller-seeds",
+        type=int,
+        default=1,
+        help="evaluation sequences per controller (seed s: the sequence of the learners' seed s); a controller is "
+        "deterministic given its sequence",
+    )
+    ap.add_argument(
         "--n-envs", type=int, default=2, help="envs per training (pinned: results must not depend on the machine)"
     )
     ap.add_argument(
@@ -199,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.address is not None and args.executor != "ray":
         ap.error("--address is for --executor ray")
+    if args.controller_seeds < 1:
+        ap.error(f"--controller-seeds must be >= 1, got {args.controller_seeds}")
     executor = RayExecutor(address=args.address) if args.executor == "ray" else LocalExecutor()
     cmd = ["python", "benchmarks/baselines.py", *(sys.argv[1:] if argv is None else argv)]
     t0 = time.time()
@@ -209,9 +232,10 @@ def main(argv: list[str] | None = None) -> int:
         return StudyConfig(args.budget, seeds, tuple(methods), train_env, transfer_env, n_envs=args.n_envs)
 
     learners = config(args.learners, args.seeds)
-    rows = evaluate_controllers(args.controllers, train_env, learners.steps.eval_steps, study_dir / "controllers")
-    # Every learner's and ablation's stages in one executor run, so that Ray can put them side by side.
-    groups = [(learners, args.learners, stomach_stages(learners))]
+    # Every controller's, learner's and ablation's stages in one executor run, so that Ray can put them side by side.
+    controllers = config(["ppo"], args.controller_seeds)  # the seeds of the controllers' sequences
+    groups = [(controllers, args.controllers, controller_stages(learners, args.controllers, args.controller_seeds))]
+    groups.append((learners, args.learners, stomach_stages(learners)))
     if args.ablations:
         ablations = config(args.ablations, 1)
         groups.append((ablations, args.ablations, stomach_stages(ablations)))
@@ -220,6 +244,7 @@ def main(argv: list[str] | None = None) -> int:
         groups.append((jedp_only, args.setting_ablations, setting_ablation_stages(jedp_only, args.setting_ablations)))
     stages = list({s.key: s for _, _, group in groups for s in group}.values())
     evals = run_stages(stages, learners, study_dir, cmd, executor)
+    rows: dict[str, list[list[dict]]] = {}
     for cfg, names, _ in groups:
         rows.update(study_rows(evals, names, cfg.seeds))
     b = learners.steps
@@ -236,9 +261,11 @@ def main(argv: list[str] | None = None) -> int:
             " ".join(
                 [
                     f"Budget `{args.budget}`: {b.train_steps} training steps per learner, {b.eval_steps}-step",
-                    f"evaluations on targetlist_B (seed {EVAL_SEED_OFFSET}), {args.n_envs} envs per training.",
+                    f"evaluations on targetlist_B (seed {EVAL_SEED_OFFSET} + training seed), {args.n_envs} envs per",
+                    "training.",
                     f"Learners: {args.seeds} seed{'s' if args.seeds > 1 else ''} each, mean [95 % bootstrap CI",
-                    "over seeds]; ablations: 1 seed; controllers: deterministic, one sequence. SR: success (tip",
+                    f"over seeds]; ablations: 1 seed; controllers: deterministic, {args.controller_seeds}",
+                    f"sequence{'s' if args.controller_seeds > 1 else ''} (seed 0's first). SR: success (tip",
                     "within 3 mm); AE: final error of every episode; NS and TL over successful episodes. TL per",
                     "decision: the tip path sampled once per RL decision (as the paper's values fit); TL: summed",
                     "every substep, the probes' own motion included (what adaptive exploration saves). Probed",

@@ -21,7 +21,12 @@ def test_baselines_table_from_one_run_of_every_group(tmp_path):
     study, out = tmp_path / "study", tmp_path / "baselines.md"
     args = ["--budget", "smoke", "--anatomies", "v0", "--seeds", "1", "--learners", "ppo"]
     args += ["--ablations", "ppo-absolute", "--setting-ablations", "jedp-tip", "--controllers", "random"]
-    args += ["--study", str(study), "--out", str(out)]
+    args += ["--controller-seeds", "2", "--study", str(study), "--out", str(out)]
+    # A controller evaluation cached by an earlier version of the script (seed 0's sequence) is adopted as the
+    # study's stage result, not run again: its made-up SR shows in the table.
+    legacy = {"overall": {"SR": 42.0, "AE": 1.0, "NS": 10.0, "TL_decision": 5.0, "TL": 6.0}, "controller": "random"}
+    (study / "controllers").mkdir(parents=True)
+    (study / "controllers" / "controller_random_table1.json").write_text(json.dumps(legacy))
     first = _run(*args)
     assert first.returncode == 0, first.stderr[-3000:]
     table = out.read_text()
@@ -31,7 +36,10 @@ def test_baselines_table_from_one_run_of_every_group(tmp_path):
         assert table.count(row) == 4, row
     state = json.loads((study / "state.json").read_text())
     assert {"stomach_ppo_s0", "stomach_ppo-absolute_s0", "ablation_jedp-tip_s0"} <= set(state["runs"])
-    assert len(state["evals"]) == 3 * 4
+    assert len(state["evals"]) == 3 * 4 + 2 * 4  # three trained rows, and the controller on two sequences
+    assert json.loads((study / "evals" / "table1_random_s0.json").read_text()) == legacy
+    t1 = table[: table.index("| decision-maker |", table.index("| decision-maker |") + 1)]
+    assert "| controller `random` | 2 | 21.0 [0.0, 42.0] |" in t1  # (42 + 0) / 2: seed 1's sequence ran
     # A second call trains nothing and evaluates nothing: the same table from the folder's finished stages.
     mtimes = {p: p.stat().st_mtime_ns for p in study.rglob("*.json") if p.name != "state.json"}
     second = _run(*args)
