@@ -34,6 +34,7 @@ from typing import Any
 import jedp
 from jedp.controllers import CONTROLLERS
 from jedp.methods import get_method
+from jedp.methods.registry import default_study_methods
 from jedp.report.stats import cell
 from jedp.runs.config import default_jacobian_settings
 from jedp.study import (
@@ -188,6 +189,36 @@ def render(rows: dict[str, list[list[dict]]], header: str) -> str:
     return "\n".join(out) + "\n"
 
 
+Group = tuple[StudyConfig, Sequence[str], list[Stage]]
+"""One set of table rows: the config whose seeds they have, their names, and their stages."""
+
+
+def plan(args: argparse.Namespace) -> tuple[StudyConfig, list[Group], list[Stage]]:
+    """The learners' config, the row groups, and every stage to run (each once, in one executor run so that
+    Ray can put them side by side): controllers, learners, ablations, then, with ``--with-study-seeds N``,
+    the rest of the study's own grid (``jedp reproduce --seeds N``'s default methods, both anatomies)."""
+    train_env, transfer_env = ANATOMY_SETS[args.anatomies]
+
+    def config(methods: Sequence[str], seeds: int) -> StudyConfig:
+        return StudyConfig(args.budget, seeds, tuple(methods), train_env, transfer_env, n_envs=args.n_envs)
+
+    learners = config(args.learners, args.seeds)
+    controllers = config(["ppo"], args.controller_seeds)  # the seeds of the controllers' sequences
+    groups: list[Group] = [
+        (controllers, args.controllers, controller_stages(learners, args.controllers, args.controller_seeds)),
+        (learners, args.learners, stomach_stages(learners)),
+    ]
+    if args.ablations:
+        ablations = config(args.ablations, 1)
+        groups.append((ablations, args.ablations, stomach_stages(ablations)))
+    if args.setting_ablations:
+        jedp_only = config(["jedp"], 1)
+        groups.append((jedp_only, args.setting_ablations, setting_ablation_stages(jedp_only, args.setting_ablations)))
+    extra = build_grid(config(default_study_methods(), args.with_study_seeds)) if args.with_study_seeds else []
+    stages = list({s.key: s for group in [*(g for _, _, g in groups), extra] for s in group}.values())
+    return learners, groups, stages
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--budget", default="quick", help="study budget (jedp.study.BUDGETS)")
@@ -216,33 +247,29 @@ def main(argv: list[str] | None = None) -> int:
         "(independent trainings and evaluations side by side; the jedp[ray] extra)",
     )
     ap.add_argument("--address", default=None, help="with --executor ray: the cluster to join, e.g. HEAD:6379")
+    ap.add_argument(
+        "--with-study-seeds",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also run the rest of the study's grid for N seeds (jedp reproduce --seeds N's stages: its methods "
+        "in both anatomies) in the same executor run; jedp reproduce --seeds N --out STUDY then only writes the "
+        "report",
+    )
     ap.add_argument("--out", default="benchmarks/results/baselines.md")
     args = ap.parse_args(argv)
     if args.address is not None and args.executor != "ray":
         ap.error("--address is for --executor ray")
     if args.controller_seeds < 1:
         ap.error(f"--controller-seeds must be >= 1, got {args.controller_seeds}")
+    if args.with_study_seeds < 0:
+        ap.error(f"--with-study-seeds must be >= 0, got {args.with_study_seeds}")
     executor = RayExecutor(address=args.address) if args.executor == "ray" else LocalExecutor()
     cmd = ["python", "benchmarks/baselines.py", *(sys.argv[1:] if argv is None else argv)]
     t0 = time.time()
-    train_env, transfer_env = ANATOMY_SETS[args.anatomies]
+    train_env = ANATOMY_SETS[args.anatomies][0]
     study_dir = Path(args.study)
-
-    def config(methods: Sequence[str], seeds: int) -> StudyConfig:
-        return StudyConfig(args.budget, seeds, tuple(methods), train_env, transfer_env, n_envs=args.n_envs)
-
-    learners = config(args.learners, args.seeds)
-    # Every controller's, learner's and ablation's stages in one executor run, so that Ray can put them side by side.
-    controllers = config(["ppo"], args.controller_seeds)  # the seeds of the controllers' sequences
-    groups = [(controllers, args.controllers, controller_stages(learners, args.controllers, args.controller_seeds))]
-    groups.append((learners, args.learners, stomach_stages(learners)))
-    if args.ablations:
-        ablations = config(args.ablations, 1)
-        groups.append((ablations, args.ablations, stomach_stages(ablations)))
-    if args.setting_ablations:
-        jedp_only = config(["jedp"], 1)
-        groups.append((jedp_only, args.setting_ablations, setting_ablation_stages(jedp_only, args.setting_ablations)))
-    stages = list({s.key: s for _, _, group in groups for s in group}.values())
+    learners, groups, stages = plan(args)
     evals = run_stages(stages, learners, study_dir, cmd, executor)
     rows: dict[str, list[list[dict]]] = {}
     for cfg, names, _ in groups:

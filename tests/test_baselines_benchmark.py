@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+import importlib.util
 import json
 import subprocess
 import sys
@@ -55,3 +57,40 @@ def test_baselines_refuses_bad_executor_options(tmp_path, flag):
     assert res.returncode == 2
     assert "--address is for --executor ray" in res.stderr or "invalid choice" in res.stderr
     assert not (tmp_path / "s").exists()
+
+
+def _baselines_module():
+    spec = importlib.util.spec_from_file_location("baselines_benchmark", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_with_study_seeds_plans_the_study_grid_and_the_baselines_in_one_run():
+    """``--with-study-seeds N``: one executor run holds every stage of ``jedp reproduce --seeds N`` and every
+    baseline stage, the ones they share (PPO-RL's and JEDP-RL's trainings and Table I/II evaluations) once."""
+    from jedp.study import StudyConfig, build_grid, dependency_order
+
+    baselines = _baselines_module()
+    args = argparse.Namespace(
+        budget="smoke", anatomies="v1", n_envs=2, seeds=3, learners=["ppo", "jedp", "framestack-ppo"],
+        ablations=["jedp-drift"], setting_ablations=["jedp-tip"], controllers=["random"], controller_seeds=1,
+        with_study_seeds=0,
+    )  # fmt: skip
+    _, _, alone = baselines.plan(args)
+    args.with_study_seeds = 5
+    _, groups, stages = baselines.plan(args)
+    keys = [s.key for s in stages]
+    assert len(keys) == len(set(keys))
+    study = build_grid(StudyConfig(budget="smoke", seeds=5, n_envs=2))
+    assert {s.key for s in study} | {s.key for s in alone} == set(keys)
+    assert {"stomach_jedp_s4", "vessel_finetuned_ppo_s4", "stomach_framestack-ppo_s2", "table1_random_s0"} <= set(keys)
+    shared = {s.key for s in study} & {s.key for s in alone}
+    assert "stomach_ppo_s0" in shared and "table1_jedp_s2" in shared and "stomach_jedp_s3" not in shared
+    assert [s.key for s in dependency_order(stages)]  # a valid DAG
+    assert [names for _, names, _ in groups] == [
+        ["random"],
+        ["ppo", "jedp", "framestack-ppo"],
+        ["jedp-drift"],
+        ["jedp-tip"],
+    ]
