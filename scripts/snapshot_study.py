@@ -1,8 +1,9 @@
 """Copy a study folder that is still growing into a committable snapshot (e.g. reports/study_v1 -> docs/study_v1).
 
 Finished runs (those with ``summary.json``) keep their model, normalization, logs and convergence but lose
-``checkpoints/`` and ``tb/``: later stages need only the final model. An unfinished run is copied whole, so
-``jedp reproduce`` resumes it exactly from its last checkpoint. Files already in the destination that the
+``checkpoints/`` and ``tb/``: later stages need only the final model. An unfinished run is copied whole but for
+its older checkpoints (only the one ``checkpoints/latest.json`` names is kept), so ``jedp reproduce`` resumes
+it exactly from its last checkpoint. Files already in the destination that the
 source does not have (e.g. the snapshot's own README.md) are kept; runs/, evals/ and controllers/ are
 replaced. The report files of a study that finished a ``--seeds`` step (report.md, figures, GIFs) are not
 copied: the growing folder's report is rewritten when the next step finishes, and a finished report is
@@ -14,6 +15,7 @@ Run: ``python scripts/snapshot_study.py reports/study_v1 docs/study_v1``
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 from pathlib import Path
 
@@ -37,10 +39,23 @@ def snapshot(src: Path, dst: Path) -> list[str]:
     lines = []
     for run in sorted((src / "runs").iterdir()) if (src / "runs").is_dir() else []:
         finished = (run / "summary.json").is_file()
-        ignore = shutil.ignore_patterns(*_FINISHED_RUN_SKIP) if finished else None
+        ignore = shutil.ignore_patterns(*_FINISHED_RUN_SKIP) if finished else _older_checkpoints(run)
         shutil.copytree(run, dst / "runs" / run.name, ignore=ignore)
-        lines.append(f"{run.name}: {'finished (no checkpoints/tb)' if finished else 'unfinished (whole)'}")
+        lines.append(f"{run.name}: {'finished (no checkpoints/tb)' if finished else 'unfinished (last checkpoint)'}")
     return lines
+
+
+def _older_checkpoints(run: Path):
+    """A ``copytree`` ignore that drops the checkpoints of ``run`` other than the one its latest.json names."""
+    pointer = run / "checkpoints" / "latest.json"
+    latest = json.loads(pointer.read_text())["checkpoint"] if pointer.is_file() else None
+
+    def ignore(folder: str, names: list[str]) -> list[str]:
+        if latest is None or Path(folder) != run / "checkpoints":
+            return []
+        return [n for n in names if n.startswith("ckpt_") and n != latest]
+
+    return ignore
 
 
 def main() -> None:
