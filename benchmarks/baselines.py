@@ -36,6 +36,7 @@ from jedp.controllers import CONTROLLERS
 from jedp.methods import get_method
 from jedp.methods.registry import default_study_methods
 from jedp.report.stats import cell
+from jedp.report.study_data import label as report_label
 from jedp.runs.config import default_jacobian_settings
 from jedp.study import (
     ANATOMY_SETS,
@@ -52,7 +53,7 @@ from jedp.study.executor import Executor
 from jedp.study.grid import (
     EVAL_SEED_OFFSET,
     condition_eval_key,
-    controller_evaluation_stage,
+    controller_condition_stages,
     evaluation_stage,
     steps_trained,
 )
@@ -118,22 +119,9 @@ def run_stages(
 
 
 def controller_stages(config: StudyConfig, names: Sequence[str], seeds: int) -> list[Stage]:
-    """The study's own evaluation stages of each controller in Table I and II, on seeds 0 .. seeds-1's sequences
+    """The study's own Table I and II stages of each controller, on seeds 0 .. seeds-1's sequences
     (``jedp reproduce --methods ... CONTROLLER`` runs the same stages, and the transfer anatomy's too)."""
-    return [
-        controller_evaluation_stage(
-            condition_eval_key(c.key, name, s),
-            name,
-            config.train_env,
-            c.key,
-            s,
-            config.steps.eval_steps,
-            **c.env_kwargs,
-        )
-        for s in range(seeds)
-        for name in names
-        for c in CONDITIONS
-    ]
+    return [stage for s in range(seeds) for name in names for stage in controller_condition_stages(config, name, s)]
 
 
 def adopt_cached_controllers(study: Study, stages: Sequence[Stage]) -> int:
@@ -164,7 +152,7 @@ def study_rows(evals: dict[str, Any], methods: Sequence[str], seeds: int) -> dic
 
 def label(name: str) -> str:
     if name in CONTROLLERS:
-        return f"controller `{name}`"
+        return report_label(name)
     if name in SETTING_ABLATIONS:
         return f"JEDP-RL, {', '.join(f'{k}={v}' for k, v in SETTING_ABLATIONS[name].items())}"
     return f"{get_method(name).label} (`{name}`)"
@@ -189,8 +177,8 @@ def render(rows: dict[str, list[list[dict]]], header: str) -> str:
     return "\n".join(out) + "\n"
 
 
-Group = tuple[StudyConfig, Sequence[str], list[Stage]]
-"""One set of table rows: the config whose seeds they have, their names, and their stages."""
+Group = tuple[int, Sequence[str], list[Stage]]
+"""One set of table rows: the seeds they have, their names, and their stages."""
 
 
 def plan(args: argparse.Namespace) -> tuple[StudyConfig, list[Group], list[Stage]]:
@@ -203,17 +191,15 @@ def plan(args: argparse.Namespace) -> tuple[StudyConfig, list[Group], list[Stage
         return StudyConfig(args.budget, seeds, tuple(methods), train_env, transfer_env, n_envs=args.n_envs)
 
     learners = config(args.learners, args.seeds)
-    controllers = config(["ppo"], args.controller_seeds)  # the seeds of the controllers' sequences
     groups: list[Group] = [
-        (controllers, args.controllers, controller_stages(learners, args.controllers, args.controller_seeds)),
-        (learners, args.learners, stomach_stages(learners)),
+        (args.controller_seeds, args.controllers, controller_stages(learners, args.controllers, args.controller_seeds)),
+        (args.seeds, args.learners, stomach_stages(learners)),
     ]
     if args.ablations:
-        ablations = config(args.ablations, 1)
-        groups.append((ablations, args.ablations, stomach_stages(ablations)))
+        groups.append((1, args.ablations, stomach_stages(config(args.ablations, 1))))
     if args.setting_ablations:
-        jedp_only = config(["jedp"], 1)
-        groups.append((jedp_only, args.setting_ablations, setting_ablation_stages(jedp_only, args.setting_ablations)))
+        stages = setting_ablation_stages(config(["jedp"], 1), args.setting_ablations)
+        groups.append((1, args.setting_ablations, stages))
     extra = build_grid(config(default_study_methods(), args.with_study_seeds)) if args.with_study_seeds else []
     stages = list({s.key: s for group in [*(g for _, _, g in groups), extra] for s in group}.values())
     return learners, groups, stages
@@ -272,8 +258,8 @@ def main(argv: list[str] | None = None) -> int:
     learners, groups, stages = plan(args)
     evals = run_stages(stages, learners, study_dir, cmd, executor)
     rows: dict[str, list[list[dict]]] = {}
-    for cfg, names, _ in groups:
-        rows.update(study_rows(evals, names, cfg.seeds))
+    for seeds, names, _ in groups:
+        rows.update(study_rows(evals, names, seeds))
     b = learners.steps
     header = "\n".join(
         [

@@ -204,7 +204,7 @@ class StudyData:
                 m: per_run("best_episode_length_vessel", m, vruns[m], lambda i, r: best_episode_length(r))
                 for m in methods
             },
-            zero_shot={m: [s["vessel"][m]["zero_shot"]["SR"] for s in seeds] for m in (*methods, *controllers)},
+            zero_shot={m: [s["vessel"][m]["zero_shot"]["SR"] for s in seeds] for m in methods},
             finetuned={m: [s["vessel"][m]["finetuned"]["SR"] for s in seeds] for m in methods},
             controllers=controllers,
         )

@@ -78,6 +78,22 @@ def controller_evaluation_stage(
     return Stage(EVALUATE, key, params, steps=eval_steps, method=controller, seed=seed, condition=condition)
 
 
+def controller_condition_stages(config: StudyConfig, controller: str, seed: int) -> list[Stage]:
+    """The controller's Table I and Table II evaluations in the training anatomy on seed ``seed``'s sequence."""
+    return [
+        controller_evaluation_stage(
+            condition_eval_key(c.key, controller, seed),
+            controller,
+            config.train_env,
+            c.key,
+            seed,
+            config.steps.eval_steps,
+            **c.env_kwargs,
+        )
+        for c in (TABLE1, *TABLE2)
+    ]
+
+
 def zero_shot_key(name: str, seed: int) -> str:
     return f"vessel_zeroshot_{name}_s{seed}"
 
@@ -120,9 +136,7 @@ def build_grid(config: StudyConfig) -> list[Stage]:
             )
             stages.append(evaluation_stage(f"vessel_finetuned_{m}_s{seed}", ft, config.transfer_env, FINETUNED, **ev))
         for c in config.controllers:
-            ev = {"seed": seed, "eval_steps": b.eval_steps}
-            for cond in (TABLE1, *TABLE2):
-                key = condition_eval_key(cond.key, c, seed)
-                stages.append(controller_evaluation_stage(key, c, config.train_env, cond.key, **ev, **cond.env_kwargs))
-            stages.append(controller_evaluation_stage(zero_shot_key(c, seed), c, config.transfer_env, ZERO_SHOT, **ev))
+            stages += controller_condition_stages(config, c, seed)
+            key = zero_shot_key(c, seed)
+            stages.append(controller_evaluation_stage(key, c, config.transfer_env, ZERO_SHOT, seed, b.eval_steps))
     return stages
