@@ -21,7 +21,7 @@ def run(*args, timeout=600, check=True):
 
 def test_help_lists_every_command():
     out = run("--help").stdout
-    for cmd in ("rollout", "targets", "train", "evaluate", "reproduce"):
+    for cmd in ("rollout", "targets", "train", "evaluate", "reproduce", "status"):
         assert cmd in out
 
 

@@ -1,4 +1,4 @@
-"""``jedp`` command line: rollout, targets, train, evaluate, reproduce."""
+"""``jedp`` command line: rollout, targets, train, evaluate, reproduce, status."""
 
 from __future__ import annotations
 
@@ -242,6 +242,14 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+def cmd_status(args) -> int:
+    from jedp.study.status import config_of, read_state, status_markdown
+
+    config = config_of(read_state(args.out), seeds=args.seeds, names=args.methods)
+    print(status_markdown(args.out, config), end="")
+    return 0
+
+
 class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """Shows defaults, except the None/False of options that only matter when given."""
 
@@ -424,6 +432,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --executor ray: the cluster to join, e.g. HEAD:6379 (default: start a local Ray instance)",
     )
     rp.set_defaults(fn=cmd_reproduce)
+
+    st = add("status", help="what a study folder holds: every stage done, part-done or not started, SR per seed")
+    st.add_argument("out", nargs="?", default="reports/study", help="a jedp reproduce --out folder (read only)")
+    st.add_argument("--seeds", type=int, default=None, help="seeds to show (default: the folder's own settings)")
+    st.add_argument(
+        "--methods",
+        nargs="+",
+        default=None,
+        metavar="METHOD",
+        help="methods and controllers to show, as jedp reproduce --methods (default: the folder's own settings)",
+    )
+    st.set_defaults(fn=cmd_status)
     return p
 
 

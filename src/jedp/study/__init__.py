@@ -9,7 +9,8 @@
   itself is imported only when one is made: the ``jedp[ray]`` extra);
 - ``runner``: ``StageRunner`` trains and evaluates one stage, reusing finished work (``state``);
 - ``results``: stage outputs into the results the report reads;
-- ``run``: ``study_session`` / ``run_study`` tie them together.
+- ``run``: ``study_session`` / ``run_study`` tie them together;
+- ``status``: where a folder's stages stand, read only (``jedp status``).
 
 This package never imports ``jedp.report``: the CLI runs the study, then writes the report.
 """

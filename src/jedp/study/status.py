@@ -1,0 +1,152 @@
+"""``jedp status DIR``: what a study folder holds, read without touching it (a driver may be running on it).
+
+Every stage of the folder's grid is done, part-done (a training at its last checkpoint) or not started;
+finished evaluations show their SR. This is the per-seed table a long study is watched with, from
+``state.json`` and the files it names, so nobody has to copy numbers out of JSON by hand.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from jedp.study.conditions import TABLE1, TABLE2
+from jedp.study.config import StudyConfig
+from jedp.study.grid import FINETUNED, ZERO_SHOT, build_grid
+from jedp.study.stages import EVALUATE, FINETUNE, TRAIN, Stage
+
+DONE, PARTIAL, PENDING = "done", "partial", "pending"
+
+#: The per-seed table's columns: (heading, stage kind, evaluation condition).
+COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("training", TRAIN, ""),
+    ("Table I", EVALUATE, TABLE1.key),
+    *(("Table II " + c.key.replace("_", " "), EVALUATE, c.key) for c in TABLE2),
+    ("transfer zero-shot", EVALUATE, ZERO_SHOT),
+    ("fine-tune", FINETUNE, ""),
+    ("fine-tuned", EVALUATE, FINETUNED),
+)
+
+
+@dataclass(frozen=True)
+class StageState:
+    """Where one stage stands in the folder."""
+
+    stage: Stage
+    state: str
+    """``DONE``, ``PARTIAL`` (a training with a checkpoint) or ``PENDING``."""
+    steps_done: int = 0
+    """Env steps done: a finished stage's own count, a part-done training's last checkpoint, else 0."""
+    sr: float | None = None
+    """A finished evaluation's success rate [%]."""
+
+    def cell(self) -> str:
+        if self.stage.kind == EVALUATE:
+            return f"{self.sr:.1f}" if self.state == DONE and self.sr is not None else "·"
+        if self.state == DONE:
+            return "done"
+        if self.state == PARTIAL:
+            return f"{self.steps_done:,} / {self.stage.steps:,}"
+        return "·"
+
+
+def read_state(out: str | Path) -> dict[str, Any]:
+    """``DIR/state.json``, read only; a clear error when ``out`` holds no study."""
+    path = Path(out) / "state.json"
+    if not path.exists():
+        raise ValueError(f"{out} holds no study (no state.json); give a jedp reproduce --out folder")
+    return json.loads(path.read_text())
+
+
+def config_of(state: dict[str, Any], seeds: int | None = None, names: Sequence[str] | None = None) -> StudyConfig:
+    """The study a folder's pinned settings describe, optionally for other seeds or methods and controllers."""
+    from jedp.controllers import CONTROLLERS
+
+    s = dict(state.get("settings") or {})
+    if not s:
+        raise ValueError("state.json has no settings")
+    if names:
+        s["methods"] = [n for n in names if n not in CONTROLLERS]
+        s["controllers"] = [n for n in names if n in CONTROLLERS]
+    return StudyConfig(
+        budget=s["budget"],
+        seeds=seeds or int(s["seeds"]),
+        methods=tuple(s["methods"]),
+        train_env=s.get("train_env", StudyConfig.train_env),
+        transfer_env=s.get("transfer_env", StudyConfig.transfer_env),
+        n_envs=int(s.get("n_envs", 2)),
+        controllers=tuple(s.get("controllers", ())),
+        rollout=s.get("rollout", "lockstep"),
+    )
+
+
+def _located(out: Path, recorded: str, fallback: Path) -> Path:
+    """A recorded path (relative to where the study ran), or the same file inside ``out`` when run elsewhere."""
+    path = Path(recorded)
+    return path if path.exists() else fallback
+
+
+def stage_state(out: Path, state: dict[str, Any], stage: Stage) -> StageState:
+    """Where ``stage`` stands, by the same rules ``StageRunner.finished`` uses to reuse work."""
+    if stage.kind == EVALUATE:
+        recorded = state.get("evals", {}).get(stage.key)
+        if recorded is None:
+            return StageState(stage, PENDING)
+        path = _located(out, recorded, out / "evals" / f"{stage.key}.json")
+        if not path.exists():
+            return StageState(stage, PENDING)
+        overall = json.loads(path.read_text()).get("overall", {})
+        return StageState(stage, DONE, stage.steps, overall.get("SR"))
+    recorded = state.get("runs", {}).get(stage.key)
+    if recorded is None:
+        return StageState(stage, PENDING)
+    run = _located(out, recorded, out / "runs" / Path(recorded).name)
+    summary = run / "summary.json"
+    if summary.exists():
+        done = int(json.loads(summary.read_text())["num_timesteps"])
+        if done >= int(stage.params["steps"]):
+            return StageState(stage, DONE, done)
+    pointer = run / "checkpoints" / "latest.json"
+    if pointer.exists():
+        return StageState(stage, PARTIAL, int(json.loads(pointer.read_text())["num_timesteps"]))
+    return StageState(stage, PENDING)
+
+
+def study_status(out: str | Path, config: StudyConfig | None = None) -> list[StageState]:
+    """Every stage of ``config``'s grid (default: the folder's own settings) with where it stands."""
+    out = Path(out)
+    state = read_state(out)
+    return [stage_state(out, state, s) for s in build_grid(config or config_of(state))]
+
+
+def status_markdown(out: str | Path, config: StudyConfig | None = None) -> str:
+    """A summary line, then one table per seed: a row per method or controller, a column per stage."""
+    out = Path(out)
+    state = read_state(out)
+    config = config or config_of(state)
+    states = study_status(out, config)
+    counts = Counter(s.state for s in states)
+    total = sum(s.stage.steps for s in states)
+    done = sum(min(s.steps_done, s.stage.steps) for s in states)
+    minutes = sum(state.get("timing", {}).values()) / 60
+    lines = [
+        f"# {out}: {config.budget} budget, {config.seeds} seed(s), {config.train_env} -> {config.transfer_env}",
+        "",
+        f"{counts[DONE]} of {len(states)} stages done, {counts[PARTIAL]} part-done; "
+        f"{done:,} of {total:,} env steps ({100 * done / max(total, 1):.0f} %); "
+        f"{minutes:.0f} min of study time over {len(state.get('timing', {}))} session(s).",
+        "Evaluations show SR [%]; a part-done training its last checkpoint; · is not done yet.",
+    ]
+    by_cell = {(s.stage.seed, s.stage.method, s.stage.kind, s.stage.condition): s for s in states}
+    rows = [*config.methods, *config.controllers]
+    for seed in range(config.seeds):
+        lines += ["", f"## seed {seed}", "", "| | " + " | ".join(h for h, _, _ in COLUMNS) + " |"]
+        lines.append("|---" * (len(COLUMNS) + 1) + "|")
+        for name in rows:
+            cells = [by_cell.get((seed, name, kind, cond)) for _, kind, cond in COLUMNS]
+            lines.append(f"| {name} | " + " | ".join(c.cell() if c else "–" for c in cells) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,68 @@
+"""``jedp status``: a study folder's stages read as done, part-done or not started, without touching the folder."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from jedp.study import V0_ENVS, StudyConfig
+from jedp.study.status import DONE, PARTIAL, PENDING, status_markdown, study_status
+
+
+def _write(path: Path, data: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data))
+
+
+def _study(tmp_path: Path) -> tuple[Path, StudyConfig]:
+    """A smoke study on v0: seed 0's PPO-RL trained and its Table I done, JEDP-RL at a checkpoint; seed 1 empty."""
+    config = StudyConfig("smoke", 2, ("ppo", "jedp"), *V0_ENVS)
+    out = tmp_path / "study"
+    ppo, jedp = out / "runs" / "ppo_run", out / "runs" / "jedp_run"
+    _write(ppo / "summary.json", {"num_timesteps": 10**6})
+    _write(jedp / "checkpoints" / "latest.json", {"checkpoint": "ckpt_0000001024", "num_timesteps": 1024})
+    _write(out / "evals" / "table1_ppo_s0.json", {"overall": {"SR": 75.0}})
+    _write(
+        out / "state.json",
+        {
+            "settings": config.settings(),
+            # Recorded as the driver saw them: one relative to another working directory, which status relocates.
+            "runs": {"stomach_ppo_s0": str(ppo), "stomach_jedp_s0": "elsewhere/study/runs/jedp_run"},
+            "evals": {"table1_ppo_s0": str(out / "evals" / "table1_ppo_s0.json")},
+            "timing": {"session_1": 600.0, "session_2": 300.0},
+        },
+    )
+    return out, config
+
+
+def test_stages_read_as_done_part_done_or_pending(tmp_path):
+    out, config = _study(tmp_path)
+    states = {s.stage.key: s for s in study_status(out)}
+    assert states["stomach_ppo_s0"].state == DONE
+    assert states["table1_ppo_s0"].state == DONE and states["table1_ppo_s0"].sr == 75.0
+    assert (states["stomach_jedp_s0"].state, states["stomach_jedp_s0"].steps_done) == (PARTIAL, 1024)
+    assert states["table1_jedp_s0"].state == PENDING and states["stomach_ppo_s1"].state == PENDING
+    assert len(states) == len(study_status(out, config))
+
+
+def test_markdown_has_a_table_per_seed_and_leaves_the_folder_as_it_was(tmp_path):
+    out, _ = _study(tmp_path)
+    before = (out / "state.json").read_bytes()
+    text = status_markdown(out)
+    assert (out / "state.json").read_bytes() == before
+    assert "## seed 0" in text and "## seed 1" in text and "15 min of study time over 2 session(s)" in text
+    seed0 = text.split("## seed 1")[0].splitlines()
+    rows = {line.split("|")[1].strip(): line for line in seed0 if line.startswith("| ")}
+    assert "| 75.0 |" in rows["ppo"] and "1,024 / " in rows["jedp"]
+
+
+def test_cli_prints_the_status_and_refuses_a_folder_without_a_study(tmp_path):
+    out, _ = _study(tmp_path)
+    cmd = [sys.executable, "-m", "jedp.cli.main", "status"]
+    proc = subprocess.run([*cmd, str(out), "--methods", "ppo", "random"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "| random |" in proc.stdout and "| jedp |" not in proc.stdout
+    proc = subprocess.run([*cmd, str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and "holds no study" in proc.stderr
