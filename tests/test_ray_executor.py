@@ -276,6 +276,22 @@ def test_driver_resumes_a_half_done_run_and_fails_like_a_stage(tmp_path):
     assert "table1_ppo_s0" not in state["evals"]
 
 
+def test_every_run_message_saves_the_session_time(tmp_path, monkeypatch):
+    """A checkpoint or the end of a run already recorded still saves ``state.json``, so a killed driver keeps the
+    session's time up to its last message (before, only stages new to ``state.json`` saved)."""
+    config = StudyConfig(budget="smoke", seeds=1, methods=("ppo",), n_envs=2)
+    stages = build_grid(config)
+    runner = StageRunner(Study(tmp_path / "study", config.settings()), FakeProgress())
+    driver = _Driver(FakeRay(), runner, stages, max_attempts=1, poll_s=0.0)
+    config_yaml = yaml.safe_dump({"train": {"out": "/worker/tmp/runs", "finetune_from": None}}).encode()
+    saves: list[int] = []
+    save = Study.save
+    monkeypatch.setattr(Study, "save", lambda self: (saves.append(1), save(self)))
+    for _ in range(3):  # the first recording, then two checkpoints of the same run folder
+        driver.write_run(stages[0], RunFiles("JEDP-Stomach-v0__ppo__0__1", {"config.yaml": config_yaml}))
+    assert len(saves) == 3
+
+
 def test_missing_ray_says_how_to_install_it(tmp_path, monkeypatch, capsys):
     from jedp.cli.main import main
 

@@ -392,6 +392,8 @@ class _Driver:
         relocate_run(run, out, self.outputs.get(source) if source else None)
         if self.runner.study.state["runs"].get(stage.key) != str(run):
             self.runner.record_run(stage.key, run)
+        else:  # already recorded: still save, so that a killed driver's state.json keeps this session's time
+            self.runner.study.save()
         return run
 
     def finish(self, stage: Stage, payload: RunFiles | bytes) -> None:
