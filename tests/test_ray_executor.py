@@ -19,6 +19,7 @@ import pytest
 import yaml
 
 from jedp.study import EVALUATE, KILL_AT_STEP_ENV, V0_ENVS, Stage, Study, StudyConfig, build_grid, steps_trained
+from jedp.study.executor import critical_path
 from jedp.study.ray_executor import RunFiles, _Driver, relocate_run
 from jedp.study.runner import StageRunner
 
@@ -102,6 +103,8 @@ class FakeRay:
         self.submitted: list[dict[str, Any]] = []
         self.finished: set[str] = set()
         self.in_flight_max = 0
+        self.cpus_in_flight: dict[str, int] = {}
+        self.cpus_max = 0
 
     # the API the driver uses
     def remote(self, fn):
@@ -131,7 +134,16 @@ class FakeRay:
     def submit(self, options: dict[str, Any], stage: Stage, partial: RunFiles | None, argv, *inputs: RunFiles):
         assert all(d in self.finished for d in stage.deps), f"{stage.key} submitted before {stage.deps}"
         self.submitted.append({"key": stage.key, "partial": partial, "inputs": inputs, **options})
-        return iter(self._messages(stage, partial, inputs))
+        self.cpus_in_flight[stage.key] = options["num_cpus"]
+        self.cpus_max = max(self.cpus_max, sum(self.cpus_in_flight.values()))
+        return self._released(stage.key, self._messages(stage, partial, inputs))
+
+    def _released(self, key: str, messages: Iterator[Any]) -> Iterator[Any]:
+        """The task's messages; its CPUs are free once its last message (a result or an error) is taken."""
+        for message in messages:
+            if isinstance(message, Exception) or message[0] == "result":
+                self.cpus_in_flight.pop(key, None)
+            yield message
 
     def _messages(self, stage: Stage, partial: RunFiles | None, inputs) -> Iterator[Any]:
         attempt = sum(s["key"] == stage.key for s in self.submitted)
@@ -274,6 +286,25 @@ def test_driver_resumes_a_half_done_run_and_fails_like_a_stage(tmp_path):
     state = json.loads((out / "state.json").read_text())
     assert state["runs"]["stomach_ppo_s0"] == str(half) and (half / "model.zip").exists()  # continued in place
     assert "table1_ppo_s0" not in state["evals"]
+
+
+def test_driver_starts_the_longest_chain_first_and_asks_for_no_more_cpus_than_there_are(tmp_path):
+    config = StudyConfig(budget="smoke", seeds=2, methods=("ppo",), controllers=("random",), n_envs=2)
+    stages = build_grid(config)
+    path = critical_path(stages)
+    by_key = {s.key: s for s in stages}
+    train, finetune = by_key["stomach_ppo_s0"], by_key["vessel_finetune_ppo_s0"]
+    # A training's chain runs through its fine-tune and that run's evaluation; a controller's evaluation is alone.
+    assert path["stomach_ppo_s0"] == train.steps + finetune.steps + by_key["vessel_finetuned_ppo_s0"].steps
+    assert path["table1_random_s0"] == by_key["table1_random_s0"].steps
+
+    ray = FakeRay()  # 2 CPUs: one 2-env training at a time, or two evaluations
+    outputs, _, _ = _drive(tmp_path / "study", ray, config)
+    assert list(outputs) == [s.key for s in stages]
+    order = [s["key"] for s in ray.submitted]
+    assert order[:2] == ["stomach_ppo_s0", "stomach_ppo_s1"]  # before the controllers, though those are ready
+    assert order.index("vessel_finetune_ppo_s1") < order.index("table1_random_s0")
+    assert ray.cpus_max == 2
 
 
 def test_every_run_message_saves_the_session_time(tmp_path, monkeypatch):

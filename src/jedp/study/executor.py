@@ -37,6 +37,21 @@ def dependency_order(stages: Sequence[Stage]) -> list[Stage]:
     return order
 
 
+def critical_path(stages: Sequence[Stage]) -> dict[str, int]:
+    """Each stage's steps plus those of the longest chain of stages waiting on it: the order a scheduler
+    with more ready stages than CPUs starts them in, so that the chain bounding the run starts first and a
+    stage nothing waits on (a controller's evaluation) fills the CPUs that chains leave idle."""
+    order = dependency_order(stages)
+    children: dict[str, list[str]] = {s.key: [] for s in order}
+    for s in order:
+        for dep in s.deps:
+            children[dep].append(s.key)
+    path: dict[str, int] = {}
+    for s in reversed(order):
+        path[s.key] = s.steps + max((path[c] for c in children[s.key]), default=0)
+    return path
+
+
 def resolve(stage: Stage, outputs: Mapping[str, Any]) -> dict[str, Any]:
     """The stage's keyword arguments: its params, plus each input set to its dependency's output."""
     return {**stage.params, **{name: outputs[dep] for name, dep in stage.inputs.items()}}

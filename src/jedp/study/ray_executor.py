@@ -1,8 +1,10 @@
 """``RayExecutor``: the study's stages as Ray tasks, on one machine or a cluster with no shared filesystem.
 
 Every stage is a Ray task that declares its CPUs (a training or fine-tune: its pinned ``n_envs``, capped at
-the largest node's CPUs so a small machine still runs it; an evaluation: 1). A stage is submitted as soon
-as the stages it depends on are done, so independent stages run side by side when the cluster has CPUs.
+the largest node's CPUs so a small machine still runs it; an evaluation: 1). A stage is submitted once
+the stages it depends on are done and the cluster has CPUs for it, so independent stages run side by side.
+Ready stages start longest remaining chain first (``critical_path``): trainings before the evaluations
+nothing waits on, which fill the CPUs the chains leave idle.
 
 Artifacts travel by value, never through a shared path:
 
@@ -40,7 +42,7 @@ from pathlib import Path, PurePosixPath
 from typing import Any
 
 from jedp.runs.folder import write_atomic
-from jedp.study.executor import StageFn, dependency_order
+from jedp.study.executor import StageFn, critical_path, dependency_order
 from jedp.study.runner import StageRunner
 from jedp.study.stages import EVALUATE, Stage
 from jedp.study.state import Study
@@ -289,6 +291,11 @@ class _Driver:
         self.inputs: dict[str, Any] = {}  # object refs of run folders that later stages read
         self.running: dict[Any, _Task] = {}
         self.node_cpus = self._largest_node_cpus()
+        path = critical_path(order)
+        self.priority = {s.key: (-path[s.key], i) for i, s in enumerate(order)}
+
+    def _cluster_cpus(self) -> int:
+        return max(1, int(self.ray.cluster_resources().get("CPU", 1)))
 
     def _largest_node_cpus(self) -> int:
         cpus = [n["Resources"].get("CPU", 0) for n in self.ray.nodes() if n.get("Alive")]
@@ -309,10 +316,7 @@ class _Driver:
         pending = [s for s in self.order if s.key not in self.outputs]
         try:
             while pending or self.running:
-                ready = [s for s in pending if all(d in self.outputs for d in s.deps)]
-                for stage in ready:
-                    pending.remove(stage)
-                    self.submit(stage, attempt=1)
+                self.submit_ready(pending)
                 self._label()
                 if not self.running:  # cannot happen for a validated grid; never wait on nothing
                     raise RuntimeError(f"stages {[s.key for s in pending]} wait on stages that never ran")
@@ -325,6 +329,27 @@ class _Driver:
                 with contextlib.suppress(Exception):  # best effort: the task may have just finished
                     self.ray.cancel(gen, force=True)
         return {s.key: self.outputs[s.key] for s in self.order}
+
+    def submit_ready(self, pending: list[Stage]) -> None:
+        """Submit ready stages, longest remaining chain first, while the cluster has CPUs for them.
+
+        Ray queues what it cannot place in no order of ours, so submitting every ready stage at once let a
+        burst of 1-CPU evaluations hold the CPUs while trainings with hours of stages behind them waited. The
+        driver asks for no more CPUs than the cluster has (re-read every round, so added nodes are used) and
+        stops at the first ready stage that does not fit, so a training waiting for 2 CPUs is not starved
+        by evaluations taking each CPU as it frees up.
+        """
+        ready = sorted(
+            (s for s in pending if all(d in self.outputs for d in s.deps)), key=lambda s: self.priority[s.key]
+        )
+        free = self._cluster_cpus() - sum(self.cpus(t.stage) for t in self.running.values())
+        for stage in ready:
+            need = self.cpus(stage)
+            if need > free and self.running:
+                break
+            pending.remove(stage)
+            self.submit(stage, attempt=1)
+            free -= need
 
     def _label(self) -> None:
         done = sum(1 for s in self.order if s.key in self.outputs)
