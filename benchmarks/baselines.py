@@ -93,11 +93,11 @@ def setting_ablation_stages(config: StudyConfig, names: Sequence[str]) -> list[S
             "jacobian": {**default_jacobian_settings(), **SETTING_ABLATIONS[name]},
         }
         trained = steps_trained(config.train_env, b.train_steps, config.n_envs)
-        stages.append(Stage(TRAIN, key, params, steps=trained, method=name, seed=0))
+        cost = get_method("jedp").step_cost
+        stages.append(Stage(TRAIN, key, params, steps=trained, method=name, seed=0, step_cost=cost))
         for c in CONDITIONS:
-            ev = evaluation_stage(
-                condition_eval_key(c.key, name, 0), key, config.train_env, c.key, name, 0, b.eval_steps, **c.env_kwargs
-            )
+            ev_key = condition_eval_key(c.key, name, 0)
+            ev = evaluation_stage(ev_key, key, config.train_env, c.key, name, 0, b.eval_steps, cost, **c.env_kwargs)
             stages.append(ev)
     return stages
 

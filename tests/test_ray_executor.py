@@ -289,9 +289,11 @@ def test_driver_resumes_a_half_done_run_and_fails_like_a_stage(tmp_path):
 
 
 def test_driver_starts_the_longest_chain_first_and_asks_for_no_more_cpus_than_there_are(tmp_path):
-    config = StudyConfig(budget="smoke", seeds=2, methods=("ppo",), controllers=("random",), n_envs=2)
+    config = StudyConfig(budget="smoke", seeds=2, methods=("ppo", "jedp"), controllers=("random",), n_envs=2)
     stages = build_grid(config)
     path = critical_path(stages)
+    # JEDP-RL's steps cost 3 plain ones (5 probes and the return move): its chain is 3 times PPO-RL's.
+    assert path["stomach_jedp_s0"] == pytest.approx(3 * path["stomach_ppo_s0"])
     by_key = {s.key: s for s in stages}
     train, finetune = by_key["stomach_ppo_s0"], by_key["vessel_finetune_ppo_s0"]
     # A training's chain runs through its fine-tune and that run's evaluation; a controller's evaluation is alone.
@@ -302,7 +304,8 @@ def test_driver_starts_the_longest_chain_first_and_asks_for_no_more_cpus_than_th
     outputs, _, _ = _drive(tmp_path / "study", ray, config)
     assert list(outputs) == [s.key for s in stages]
     order = [s["key"] for s in ray.submitted]
-    assert order[:2] == ["stomach_ppo_s0", "stomach_ppo_s1"]  # before the controllers, though those are ready
+    # The longest chains first, in grid order among equals, and the controllers (ready from the start) last.
+    assert order[:4] == ["stomach_jedp_s0", "stomach_jedp_s1", "vessel_finetune_jedp_s0", "vessel_finetune_jedp_s1"]
     assert order.index("vessel_finetune_ppo_s1") < order.index("table1_random_s0")
     assert ray.cpus_max == 2
 

@@ -16,6 +16,8 @@ class Controller:
     """
 
     name: str = ""
+    step_cost: float = 1.0
+    """MuJoCo steps per RL step relative to a plain env step (as ``Method.step_cost``): scheduling weight only."""
 
     def __init__(self, env: gym.Env) -> None:
         self.env = env

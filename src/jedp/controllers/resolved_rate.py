@@ -41,6 +41,8 @@ class _ResolvedRate(Controller):
 class JacobianController(_ResolvedRate):
     """Re-estimates J every step."""
 
+    step_cost = 32 / 12  # the step's 12 substeps and 5 rewound probes of 4
+
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         jac = self.estimate()
         if jac is None:
@@ -54,6 +56,7 @@ class PhysicalJacobianController(JacobianController):
 
     mode = "physical"
     ridge = 0.0
+    step_cost = 36 / 12  # as JEDP-RL's: the probes and the return move run on the robot
 
 
 @register_controller("fixed-jacobian")

@@ -49,6 +49,9 @@ class Method:
     and the exact-resume state holds the LSTM states."""
     summary: str = ""
     """One line on what the method is (``jedp train --method``'s help)."""
+    step_cost: float = 1.0
+    """MuJoCo steps per RL step relative to a plain env step: how a scheduler weighs the method's stages
+    (``jedp.study.executor.critical_path``), nothing else. JEDP variants probe before every decision."""
     env_kwargs: tuple[tuple[str, Any], ...] = ()
     """Keyword arguments of ``gym.make`` that the method's env needs, over the run's ``env_kwargs`` (e.g. the
     absolute observation, ``("observation", "absolute")``); :meth:`make_env` passes them."""
@@ -172,6 +175,12 @@ _jedp_wrap = _jacobian()
 _ABSOLUTE = (("observation", "absolute"),)
 
 
+#: A JEDP RL step's MuJoCo steps over a plain one's: the step's 12 substeps, 5 probes and the return move of
+#: 20 ms each (4 substeps at 5 ms) make 36 (train_throughput.md); a drift-corrected J adds a reference probe.
+JEDP_STEP_COST = 36 / 12
+DRIFT_STEP_COST = 40 / 12
+
+
 def _jedp_flags(method: str) -> Callable[[Mapping[str, Any]], str]:
     return lambda settings: f"--method {method} --features {settings.get('features', 'all')}"
 
@@ -197,6 +206,7 @@ register(
         observation_dim=lambda settings: augmented_dim(settings.get("features", "all")),
         observation_flags=_jedp_flags("jedp"),
         settings_keys=("features",),
+        step_cost=JEDP_STEP_COST,
     )
 )
 
@@ -266,6 +276,7 @@ register(
         observation_dim=lambda settings: augmented_dim(settings.get("features", "all")),
         observation_flags=_jedp_flags("jedp-drift"),
         settings_keys=("features",),
+        step_cost=DRIFT_STEP_COST,
         in_default_study=False,
     )
 )
@@ -280,6 +291,7 @@ register(
         observation_dim=lambda settings: augmented_dim(settings.get("features", "all")),
         observation_flags=_jedp_flags("jedp-adaptive"),
         settings_keys=("features",),
+        step_cost=JEDP_STEP_COST,
         in_default_study=False,
     )
 )
@@ -306,6 +318,7 @@ register(
         observation_dim=lambda settings: augmented_dim(settings.get("features", "all"), ABSOLUTE_OBS_LAYOUT),
         observation_flags=_jedp_flags("jedp-absolute"),
         settings_keys=("features",),
+        step_cost=JEDP_STEP_COST,
         in_default_study=False,
         env_kwargs=_ABSOLUTE,
     )

@@ -37,18 +37,19 @@ def dependency_order(stages: Sequence[Stage]) -> list[Stage]:
     return order
 
 
-def critical_path(stages: Sequence[Stage]) -> dict[str, int]:
-    """Each stage's steps plus those of the longest chain of stages waiting on it: the order a scheduler
-    with more ready stages than CPUs starts them in, so that the chain bounding the run starts first and a
-    stage nothing waits on (a controller's evaluation) fills the CPUs that chains leave idle."""
+def critical_path(stages: Sequence[Stage]) -> dict[str, float]:
+    """Each stage's cost (steps x ``step_cost``) plus that of the longest chain of stages waiting on it: the
+    order a scheduler with more ready stages than CPUs starts them in, so that the chain bounding the run
+    starts first (a JEDP-RL training before a PPO-RL one of as many steps: its steps cost 3 times as much) and
+    a stage nothing waits on (a controller's evaluation) fills the CPUs that chains leave idle."""
     order = dependency_order(stages)
     children: dict[str, list[str]] = {s.key: [] for s in order}
     for s in order:
         for dep in s.deps:
             children[dep].append(s.key)
-    path: dict[str, int] = {}
+    path: dict[str, float] = {}
     for s in reversed(order):
-        path[s.key] = s.steps + max((path[c] for c in children[s.key]), default=0)
+        path[s.key] = s.steps * s.step_cost + max((path[c] for c in children[s.key]), default=0.0)
     return path
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+from jedp.controllers import CONTROLLERS
+from jedp.methods import get_method
 from jedp.study.conditions import TABLE1, TABLE2
 from jedp.study.config import StudyConfig
 from jedp.study.stages import EVALUATE, FINETUNE, TRAIN, Stage
@@ -41,9 +43,18 @@ def condition_eval_key(condition: str, method: str, seed: int) -> str:
 
 
 def evaluation_stage(
-    key: str, run_key: str, env_id: str, condition: str, method: str, seed: int, eval_steps: int, **env_kwargs
+    key: str,
+    run_key: str,
+    env_id: str,
+    condition: str,
+    method: str,
+    seed: int,
+    eval_steps: int,
+    step_cost: float = 1.0,
+    **env_kwargs,
 ) -> Stage:
-    """Evaluate the run of stage ``run_key`` in ``env_id`` (targetlist_B) under ``env_kwargs``."""
+    """Evaluate the run of stage ``run_key`` in ``env_id`` (targetlist_B) under ``env_kwargs``; ``step_cost``:
+    the run's method's (``Method.step_cost``)."""
     params = {
         "env_id": env_id,
         "target_list": EVAL_TARGETS,
@@ -60,6 +71,7 @@ def evaluation_stage(
         method=method,
         seed=seed,
         condition=condition,
+        step_cost=step_cost,
     )
 
 
@@ -75,7 +87,10 @@ def controller_evaluation_stage(
         "seed": EVAL_SEED_OFFSET + seed,
         **env_kwargs,
     }
-    return Stage(EVALUATE, key, params, steps=eval_steps, method=controller, seed=seed, condition=condition)
+    cost = CONTROLLERS[controller].step_cost
+    return Stage(
+        EVALUATE, key, params, steps=eval_steps, method=controller, seed=seed, condition=condition, step_cost=cost
+    )
 
 
 def controller_condition_stages(config: StudyConfig, controller: str, seed: int) -> list[Stage]:
@@ -116,10 +131,11 @@ def build_grid(config: StudyConfig) -> list[Stage]:
             common["rollout"] = config.rollout
         for m in config.methods:
             params = {**common, "method": m, "env_id": config.train_env, "steps": b.train_steps}
-            stages.append(Stage(TRAIN, train_key(m, seed), params, steps=trained, method=m, seed=seed))
+            cost = get_method(m).step_cost
+            stages.append(Stage(TRAIN, train_key(m, seed), params, steps=trained, method=m, seed=seed, step_cost=cost))
         for m in config.methods:
             run, ft = train_key(m, seed), finetune_key(m, seed)
-            ev = {"method": m, "seed": seed, "eval_steps": b.eval_steps}
+            ev = {"method": m, "seed": seed, "eval_steps": b.eval_steps, "step_cost": get_method(m).step_cost}
             for c in (TABLE1, *TABLE2):
                 key = condition_eval_key(c.key, m, seed)
                 stages.append(evaluation_stage(key, run, config.train_env, c.key, **ev, **c.env_kwargs))
@@ -132,7 +148,16 @@ def build_grid(config: StudyConfig) -> list[Stage]:
                 "env_kwargs": {"target_list": FINETUNE_TARGETS},
             }
             stages.append(
-                Stage(FINETUNE, ft, params, inputs={"finetune_from": run}, steps=finetuned, method=m, seed=seed)
+                Stage(
+                    FINETUNE,
+                    ft,
+                    params,
+                    inputs={"finetune_from": run},
+                    steps=finetuned,
+                    method=m,
+                    seed=seed,
+                    step_cost=get_method(m).step_cost,
+                )
             )
             stages.append(evaluation_stage(f"vessel_finetuned_{m}_s{seed}", ft, config.transfer_env, FINETUNED, **ev))
         for c in config.controllers:

@@ -41,6 +41,8 @@ class Stage:
     """The training seed it belongs to."""
     condition: str = ""
     """Evaluations: a condition key (``jedp.study.conditions``), ``zero_shot`` or ``finetuned``."""
+    step_cost: float = 1.0
+    """Relative cost of one of its steps (``Method.step_cost``): scheduling weight only."""
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -61,4 +63,5 @@ class Stage:
             "method": self.method,
             "seed": self.seed,
             "condition": self.condition,
+            "step_cost": self.step_cost,
         }
