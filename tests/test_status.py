@@ -66,3 +66,13 @@ def test_cli_prints_the_status_and_refuses_a_folder_without_a_study(tmp_path):
     assert "| random |" in proc.stdout and "| jedp |" not in proc.stdout
     proc = subprocess.run([*cmd, str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "holds no study" in proc.stderr
+
+
+def test_a_config_comes_back_from_the_settings_a_folder_pins():
+    for config in (
+        StudyConfig(),
+        StudyConfig("smoke", 3, ("ppo",), *V0_ENVS, n_envs=4, controllers=("random",), rollout="async"),
+    ):
+        assert StudyConfig.from_settings(config.settings()) == config
+    # An older folder pinned budget and seeds only: the rest are the defaults.
+    assert StudyConfig.from_settings({"budget": "smoke", "seeds": 2}) == StudyConfig("smoke", 2)

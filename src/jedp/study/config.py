@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from jedp.controllers import CONTROLLERS
@@ -77,6 +78,12 @@ class StudyConfig:
     @property
     def steps(self) -> Budget:
         return BUDGETS[self.budget]
+
+    @classmethod
+    def from_settings(cls, settings: Mapping[str, Any]) -> StudyConfig:
+        """The config whose ``settings()`` these are (a key an older folder did not write takes the default)."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in settings.items() if k in names})
 
     def settings(self) -> dict[str, Any]:
         """What a report folder's ``state.json`` pins: resuming with other settings is refused."""

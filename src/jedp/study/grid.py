@@ -134,8 +134,8 @@ def build_grid(config: StudyConfig) -> list[Stage]:
             cost = get_method(m).step_cost
             stages.append(Stage(TRAIN, train_key(m, seed), params, steps=trained, method=m, seed=seed, step_cost=cost))
         for m in config.methods:
-            run, ft = train_key(m, seed), finetune_key(m, seed)
-            ev = {"method": m, "seed": seed, "eval_steps": b.eval_steps, "step_cost": get_method(m).step_cost}
+            run, ft, cost = train_key(m, seed), finetune_key(m, seed), get_method(m).step_cost
+            ev = {"method": m, "seed": seed, "eval_steps": b.eval_steps, "step_cost": cost}
             for c in (TABLE1, *TABLE2):
                 key = condition_eval_key(c.key, m, seed)
                 stages.append(evaluation_stage(key, run, config.train_env, c.key, **ev, **c.env_kwargs))
@@ -156,7 +156,7 @@ def build_grid(config: StudyConfig) -> list[Stage]:
                     steps=finetuned,
                     method=m,
                     seed=seed,
-                    step_cost=get_method(m).step_cost,
+                    step_cost=cost,
                 )
             )
             stages.append(evaluation_stage(f"vessel_finetuned_{m}_s{seed}", ft, config.transfer_env, FINETUNED, **ev))

@@ -342,6 +342,8 @@ class _Driver:
         ready = sorted(
             (s for s in pending if all(d in self.outputs for d in s.deps)), key=lambda s: self.priority[s.key]
         )
+        if not ready:  # the usual round: nothing to place, so no need to ask the cluster
+            return
         free = self._cluster_cpus() - sum(self.cpus(t.stage) for t in self.running.values())
         for stage in ready:
             need = self.cpus(stage)

@@ -58,7 +58,7 @@ class StageRunner:
             self.progress.advance_steps(stage.params["total_steps"])
             return json.loads(Path(path).read_text())
         run = self.run_folder(stage.key)
-        done = _steps_done(run) if run is not None else 0
+        done = steps_done(run) if run is not None else 0
         if run is None or done < stage.params["steps"]:
             return None
         self.progress.advance_steps(done)
@@ -117,7 +117,7 @@ class StageRunner:
         return res
 
 
-def _steps_done(run: Path) -> int:
+def steps_done(run: Path) -> int:
     """Env steps a run folder's finished session recorded (0 while it has no summary)."""
     summary = run / "summary.json"
     return int(json.loads(summary.read_text())["num_timesteps"]) if summary.exists() else 0

@@ -10,13 +10,15 @@ from __future__ import annotations
 import json
 from collections import Counter
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from jedp.runs.folder import latest_checkpoint
 from jedp.study.conditions import TABLE1, TABLE2
 from jedp.study.config import StudyConfig
 from jedp.study.grid import FINETUNED, ZERO_SHOT, build_grid
+from jedp.study.runner import steps_done
 from jedp.study.stages import EVALUATE, FINETUNE, TRAIN, Stage
 
 DONE, PARTIAL, PENDING = "done", "partial", "pending"
@@ -66,22 +68,15 @@ def config_of(state: dict[str, Any], seeds: int | None = None, names: Sequence[s
     """The study a folder's pinned settings describe, optionally for other seeds or methods and controllers."""
     from jedp.controllers import CONTROLLERS
 
-    s = dict(state.get("settings") or {})
-    if not s:
+    if not state.get("settings"):
         raise ValueError("state.json has no settings")
+    config = StudyConfig.from_settings(state["settings"])
+    if seeds:
+        config = replace(config, seeds=seeds)
     if names:
-        s["methods"] = [n for n in names if n not in CONTROLLERS]
-        s["controllers"] = [n for n in names if n in CONTROLLERS]
-    return StudyConfig(
-        budget=s["budget"],
-        seeds=seeds or int(s["seeds"]),
-        methods=tuple(s["methods"]),
-        train_env=s.get("train_env", StudyConfig.train_env),
-        transfer_env=s.get("transfer_env", StudyConfig.transfer_env),
-        n_envs=int(s.get("n_envs", 2)),
-        controllers=tuple(s.get("controllers", ())),
-        rollout=s.get("rollout", "lockstep"),
-    )
+        methods = tuple(n for n in names if n not in CONTROLLERS)
+        config = replace(config, methods=methods, controllers=tuple(n for n in names if n in CONTROLLERS))
+    return config
 
 
 def _located(out: Path, recorded: str, fallback: Path) -> Path:
@@ -105,14 +100,12 @@ def stage_state(out: Path, state: dict[str, Any], stage: Stage) -> StageState:
     if recorded is None:
         return StageState(stage, PENDING)
     run = _located(out, recorded, out / "runs" / Path(recorded).name)
-    summary = run / "summary.json"
-    if summary.exists():
-        done = int(json.loads(summary.read_text())["num_timesteps"])
-        if done >= int(stage.params["steps"]):
-            return StageState(stage, DONE, done)
-    pointer = run / "checkpoints" / "latest.json"
-    if pointer.exists():
-        return StageState(stage, PARTIAL, int(json.loads(pointer.read_text())["num_timesteps"]))
+    done = steps_done(run)
+    if done >= int(stage.params["steps"]):
+        return StageState(stage, DONE, done)
+    checkpoint = latest_checkpoint(run)
+    if checkpoint is not None:
+        return StageState(stage, PARTIAL, int(checkpoint[1]["num_timesteps"]))
     return StageState(stage, PENDING)
 
 
@@ -120,7 +113,11 @@ def study_status(out: str | Path, config: StudyConfig | None = None) -> list[Sta
     """Every stage of ``config``'s grid (default: the folder's own settings) with where it stands."""
     out = Path(out)
     state = read_state(out)
-    return [stage_state(out, state, s) for s in build_grid(config or config_of(state))]
+    return _stage_states(out, state, config or config_of(state))
+
+
+def _stage_states(out: Path, state: dict[str, Any], config: StudyConfig) -> list[StageState]:
+    return [stage_state(out, state, s) for s in build_grid(config)]
 
 
 def status_markdown(out: str | Path, config: StudyConfig | None = None) -> str:
@@ -128,7 +125,7 @@ def status_markdown(out: str | Path, config: StudyConfig | None = None) -> str:
     out = Path(out)
     state = read_state(out)
     config = config or config_of(state)
-    states = study_status(out, config)
+    states = _stage_states(out, state, config)
     counts = Counter(s.state for s in states)
     total = sum(s.stage.steps for s in states)
     done = sum(min(s.steps_done, s.stage.steps) for s in states)
