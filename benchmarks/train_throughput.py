@@ -7,8 +7,10 @@ ratios):
   actions through the method's own env stack (the plain env for PPO-RL, ``JacobianExploration`` around it
   for JEDP-RL). Two vCPUs do not scale perfectly, so this is lower than ``cores`` x one process alone,
   which is reported beside it.
-- **training**: ``jedp train`` (``jedp.train.train``) with ``--n-envs`` envs on the given vectorized env,
-  env steps per second of the whole run including PPO's updates.
+- **training**: ``jedp train`` (``jedp.train.train``) with each of ``--n-envs`` env counts on the given
+  vectorized env, env steps per second of the whole run including PPO's updates. ``--rollout-size R`` keeps
+  the steps per PPO update at R whatever the env count (``n_steps = R / envs``, written to a copy of
+  jedp/data/ppo.yml); without it every env collects ppo.yml's ``n_steps``.
 - **ratio**: training / bound. Issue 12's goals: PPO-RL >= 0.6, JEDP-RL >= 0.5.
 
 Every configuration runs ``--repeats`` times, interleaved, and the table reports medians (and ranges).
@@ -78,12 +80,37 @@ def env_rate(env_id: str, method: str, processes: int, seconds: float) -> float:
     return sum(rates)
 
 
+def hyperparams_with_rollout(n_envs: int, rollout_size: int, tmp: Path) -> str:
+    """A copy of jedp/data/ppo.yml whose ``n_steps`` makes ``rollout_size`` steps per update with ``n_envs``."""
+    import yaml
+
+    from jedp.train.hyperparams import DEFAULT_HYPERPARAMS
+
+    if rollout_size % n_envs:
+        raise SystemExit(f"--rollout-size {rollout_size} is not a multiple of {n_envs} envs")
+    table = yaml.safe_load(DEFAULT_HYPERPARAMS.read_text())
+    for entry in table.values():
+        entry["n_steps"] = rollout_size // n_envs
+    path = tmp / f"ppo_{n_envs}x{rollout_size // n_envs}.yml"
+    path.write_text(yaml.safe_dump(table))
+    return str(path)
+
+
 def train_rate(
-    env_id: str, method: str, steps: int, n_envs: int, vec_env: str, tmp: Path, rollout: str = "lockstep"
+    env_id: str,
+    method: str,
+    steps: int,
+    n_envs: int,
+    vec_env: str,
+    tmp: Path,
+    rollout: str = "lockstep",
+    rollout_size: int | None = None,
 ) -> float:
     from jedp.train import TrainConfig, train
 
+    hyperparams = hyperparams_with_rollout(n_envs, rollout_size, tmp) if rollout_size else None
     cfg = TrainConfig(
+        hyperparams=hyperparams,
         rollout=rollout,
         method=method,
         env_id=env_id,
@@ -106,7 +133,13 @@ def main() -> None:
     ap.add_argument("--envs", nargs="+", default=["JEDP/Stomach-v0", "JEDP/Stomach-v1"])
     ap.add_argument("--methods", nargs="+", default=["ppo", "jedp"], choices=["ppo", "jedp"])
     ap.add_argument("--steps", type=int, default=16384, help="steps of each training (PPO-RL; JEDP-RL: a third)")
-    ap.add_argument("--n-envs", type=int, default=cores, help="envs of each training")
+    ap.add_argument("--n-envs", type=int, nargs="+", default=[cores], help="env counts to train with")
+    ap.add_argument(
+        "--rollout-size",
+        type=int,
+        default=None,
+        help="steps per PPO update whatever the env count (default: ppo.yml's n_steps per env)",
+    )
     ap.add_argument("--vec-env", default="thread", choices=["thread", "subproc", "dummy"])
     ap.add_argument(
         "--rollouts",
@@ -123,7 +156,8 @@ def main() -> None:
     configs = list(itertools.product(args.envs, args.methods))
     bound: dict[tuple, list[float]] = {c: [] for c in configs}
     single: dict[tuple, list[float]] = {c: [] for c in configs}
-    trained: dict[tuple, list[float]] = {(*c, r): [] for c in configs for r in args.rollouts}
+    variants = list(itertools.product(args.n_envs, args.rollouts))
+    trained: dict[tuple, list[float]] = {(*c, *v): [] for c in configs for v in variants}
     tmp = Path(tempfile.mkdtemp(prefix="jedp_bench_"))
     t_start, load_start = time.time(), os.getloadavg()
     try:
@@ -133,12 +167,13 @@ def main() -> None:
                 single[c].append(env_rate(env_id, method, 1, args.seconds))
                 bound[c].append(env_rate(env_id, method, args.cores, args.seconds))
                 steps = args.steps if method == "ppo" else max(2048, args.steps // 3)
-                for r in args.rollouts:
-                    trained[(*c, r)].append(train_rate(env_id, method, steps, args.n_envs, args.vec_env, tmp, r))
+                for n, r in variants:
+                    rate = train_rate(env_id, method, steps, n, args.vec_env, tmp, r, args.rollout_size)
+                    trained[(*c, n, r)].append(rate)
                 print(
                     f"[{rep + 1}/{args.repeats}] {env_id} {method}: one process {single[c][-1]:.0f}, "
                     f"{args.cores} at once {bound[c][-1]:.0f}, training "
-                    + ", ".join(f"{r} {trained[(*c, r)][-1]:.0f}" for r in args.rollouts)
+                    + ", ".join(f"{n} envs {r} {trained[(*c, n, r)][-1]:.0f}" for n, r in variants)
                     + " steps/s",
                     flush=True,
                 )
@@ -148,12 +183,13 @@ def main() -> None:
     rows = []
     for env_id, method in configs:
         c = (env_id, method)
-        for r in args.rollouts:
-            t = trained[(*c, r)]
+        for n, r in variants:
+            t = trained[(*c, n, r)]
             ratio = med(t) / med(bound[c])
             verdict = "meets" if ratio >= GOAL[method] else "misses"
             rows.append(
-                f"| {env_id} | {method} | {r} | {med(single[c]):.0f} | {med(bound[c]):.0f} "
+                f"| {env_id} | {method} | {n} | {_rollout_label(n, args.rollout_size)} | {r} "
+                f"| {med(single[c]):.0f} | {med(bound[c]):.0f} "
                 f"({min(bound[c]):.0f}-{max(bound[c]):.0f}) | {med(bound[c]) / med(single[c]):.2f} "
                 f"| {med(t):.0f} ({min(t):.0f}-{max(t):.0f}) | **{ratio:.2f}** "
                 f"| >= {GOAL[method]} ({verdict}) |"
@@ -163,16 +199,18 @@ def main() -> None:
         "",
         f"Machine: {platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, MuJoCo "
         f"{mujoco.__version__}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. Training: `jedp train` "
-        f"with {args.n_envs} envs ({args.vec_env}), hyperparameters jedp/data/ppo.yml (n_steps 512 per env, "
-        f"10 epochs, batch 256), {args.steps} steps for PPO-RL and {max(2048, args.steps // 3)} for JEDP-RL. "
+        f"({args.vec_env} vec env), hyperparameters jedp/data/ppo.yml (10 epochs, batch 256; n_steps "
+        + (f"{args.rollout_size} / envs per env" if args.rollout_size else "512 per env")
+        + f"), {args.steps} steps for PPO-RL and {max(2048, args.steps // 3)} for JEDP-RL. "
         f"Bound: {args.cores} single-env processes stepping random actions for {args.seconds:g} s at the same "
         f"time. {args.repeats} interleaved repeats; load average at start {load_start[0]:.2f}; wall time "
         f"{(time.time() - t_start) / 60:.1f} min.",
         f"Command: `python benchmarks/train_throughput.py{_cli_suffix(ap, args)}`",
         "",
-        f"| env | method | rollout | one process [steps/s] | bound: {args.cores} processes at once [steps/s] "
-        "| bound / one | training [steps/s] | training / bound | goal |",
-        "|---|---|---|---:|---:|---:|---:|---:|---|",
+        "| env | method | envs | steps per update | rollout | one process [steps/s] "
+        f"| bound: {args.cores} processes at once [steps/s] | bound / one | training [steps/s] "
+        "| training / bound | goal |",
+        "|---|---|---:|---:|---|---:|---:|---:|---:|---:|---|",
         *rows,
         "",
         "Medians over the repeats (ranges in brackets). JEDP-RL's steps are RL steps, each with 5 probes and a",
@@ -183,6 +221,11 @@ def main() -> None:
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
+
+
+def _rollout_label(n_envs: int, rollout_size: int | None) -> str:
+    per_env = rollout_size // n_envs if rollout_size else 512
+    return f"{per_env * n_envs} ({n_envs} x {per_env})"
 
 
 def _cli_suffix(ap: argparse.ArgumentParser, args: argparse.Namespace) -> str:
