@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from jedp.study import V0_ENVS, StudyConfig
-from jedp.study.status import DONE, PARTIAL, PENDING, status_markdown, study_status
+from jedp.study.status import DONE, PARTIAL, PENDING, config_of, read_state, status_markdown, study_status
 
 
 def _write(path: Path, data: dict) -> None:
@@ -66,6 +66,19 @@ def test_cli_prints_the_status_and_refuses_a_folder_without_a_study(tmp_path):
     assert "| random |" in proc.stdout and "| jedp |" not in proc.stdout
     proc = subprocess.run([*cmd, str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "holds no study" in proc.stderr
+
+
+def test_naming_controllers_only_shows_their_rows(tmp_path):
+    # A study needs a method: the folder's methods stay in the config, only the named rows are shown.
+    out, _ = _study(tmp_path)
+    config = config_of(read_state(out), names=["random"])
+    assert config.methods == ("ppo", "jedp") and config.controllers == ("random",)
+    rows = {
+        line.split("|")[1].strip()
+        for line in status_markdown(out, config, rows=["random"]).splitlines()
+        if line.startswith("| ")
+    }
+    assert rows == {"", "random"}
 
 
 def test_a_config_comes_back_from_the_settings_a_folder_pins():

@@ -246,7 +246,7 @@ def cmd_status(args) -> int:
     from jedp.study.status import config_of, read_state, status_markdown
 
     config = config_of(read_state(args.out), seeds=args.seeds, names=args.methods)
-    print(status_markdown(args.out, config), end="")
+    print(status_markdown(args.out, config, rows=args.methods), end="")
     return 0
 
 

@@ -74,7 +74,9 @@ def config_of(state: dict[str, Any], seeds: int | None = None, names: Sequence[s
     if seeds:
         config = replace(config, seeds=seeds)
     if names:
-        methods = tuple(n for n in names if n not in CONTROLLERS)
+        # A study needs a method, so naming controllers only keeps the folder's methods (the rows shown are
+        # still only the named ones: ``status_markdown(rows=...)``).
+        methods = tuple(n for n in names if n not in CONTROLLERS) or config.methods
         config = replace(config, methods=methods, controllers=tuple(n for n in names if n in CONTROLLERS))
     return config
 
@@ -120,8 +122,9 @@ def _stage_states(out: Path, state: dict[str, Any], config: StudyConfig) -> list
     return [stage_state(out, state, s) for s in build_grid(config)]
 
 
-def status_markdown(out: str | Path, config: StudyConfig | None = None) -> str:
-    """A summary line, then one table per seed: a row per method or controller, a column per stage."""
+def status_markdown(out: str | Path, config: StudyConfig | None = None, rows: Sequence[str] | None = None) -> str:
+    """A summary line, then one table per seed: a row per method or controller (``rows``: only these), a column
+    per stage. The summary counts every stage of ``config``."""
     out = Path(out)
     state = read_state(out)
     config = config or config_of(state)
@@ -139,7 +142,7 @@ def status_markdown(out: str | Path, config: StudyConfig | None = None) -> str:
         "Evaluations show SR [%]; a part-done training its last checkpoint; · is not done yet.",
     ]
     by_cell = {(s.stage.seed, s.stage.method, s.stage.kind, s.stage.condition): s for s in states}
-    rows = [*config.methods, *config.controllers]
+    rows = list(rows) if rows else [*config.methods, *config.controllers]
     for seed in range(config.seeds):
         lines += ["", f"## seed {seed}", "", "| | " + " | ".join(h for h, _, _ in COLUMNS) + " |"]
         lines.append("|---" * (len(COLUMNS) + 1) + "|")
