@@ -12,7 +12,9 @@ the paper's policy (MLP 256-128-64-32, tanh, one torch thread) acting on random-
 - ``async``: worker threads step the envs, and the main thread runs the policy on each env as soon as its step
   returns (EnvPool's async mode, batch 1);
 - ``lockstep``: ``ThreadVecEnv`` with the policy batched over all envs between vector steps (what PPO's
-  ``collect_rollouts`` does); also with twice as many envs as threads.
+  ``collect_rollouts`` does); also with twice as many envs as threads;
+- ``processes + policy``: one process per core, each with its own copy of the policy acting on its own envs
+  (batched over them) before stepping them in turn: actor processes, which share no GIL.
 
 Every mode runs ``--seconds`` per repeat, interleaved, and the table gives medians and each mode's median ratio
 to the bound of its own repeat. Run: ``python benchmarks/rollout_overlap.py`` on an idle machine.
@@ -21,6 +23,7 @@ to the bound of its own repeat. Run: ``python benchmarks/rollout_overlap.py`` on
 from __future__ import annotations
 
 import argparse
+import multiprocessing as mp
 import os
 import platform
 import queue
@@ -130,6 +133,38 @@ def lockstep(env_id: str, n: int, seconds: float, act) -> float:
     return rate
 
 
+def _actor_process(env_id: str, n_envs: int, seconds: float, seed: int, barrier, out) -> None:
+    """One actor: its own policy, ``n_envs`` envs stepped in turn after one batched forward pass."""
+    act = make_policy(env_id)
+    envs = [gym.make(env_id) for _ in range(n_envs)]
+    obs = np.stack([env.reset(seed=seed + i)[0] for i, env in enumerate(envs)])
+    barrier.wait()
+    k, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        actions = act(obs)
+        for i, env in enumerate(envs):
+            o, _, term, trunc, _ = env.step(actions[i])
+            obs[i] = env.reset()[0] if term or trunc else o
+        k += n_envs
+    out.put(k / (time.perf_counter() - t0))
+
+
+def actor_processes(env_id: str, processes: int, n_envs: int, seconds: float) -> float:
+    """Summed env steps/s of ``processes`` actor processes at once."""
+    ctx = mp.get_context("spawn")
+    barrier, out = ctx.Barrier(processes), ctx.Queue()
+    procs = [
+        ctx.Process(target=_actor_process, args=(env_id, n_envs, seconds, 100 + 10 * i, barrier, out))
+        for i in range(processes)
+    ]
+    for p in procs:
+        p.start()
+    rates = [out.get(timeout=600) for _ in procs]
+    for p in procs:
+        p.join()
+    return sum(rates)
+
+
 def main() -> None:
     cores = os.cpu_count() or 1
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -149,6 +184,8 @@ def main() -> None:
         ),
         f"lockstep: ThreadVecEnv {n} envs + batched policy": lambda: lockstep(args.env, n, args.seconds, act),
         f"lockstep: ThreadVecEnv {2 * n} envs + batched policy": lambda: lockstep(args.env, 2 * n, args.seconds, act),
+        f"processes: {n} actors, 1 env + policy each": lambda: actor_processes(args.env, n, 1, args.seconds),
+        f"processes: {n} actors, 2 envs + batched policy each": lambda: actor_processes(args.env, n, 2, args.seconds),
     }
     load = os.getloadavg()[0]
     t_start = time.time()
