@@ -48,10 +48,12 @@ def test_async_rollouts_keep_ppo_bookkeeping(async_run):
     assert round(norm.obs_rms.count) == 2 + 2048
 
 
-def test_async_training_resumes_bit_for_bit(tmp_path):
+@pytest.mark.parametrize("vec_env", ["auto", "subproc"])
+def test_async_training_resumes_bit_for_bit(tmp_path, vec_env):
     """A run continued from a checkpoint equals an uninterrupted one: the envs, PPO's last observation and each
-    env's action generator come back (``resume.pkl``). The SIGKILL path itself is the lockstep tests' (same code)."""
-    common = {"method": "ppo", "n_envs": 1, "seed": 4, "rollout": "async", "checkpoint_every": 512}
+    env's action generator come back (``resume.pkl``), in threads and in actor processes. The SIGKILL path
+    itself is the lockstep tests' (same code)."""
+    common = {"method": "ppo", "n_envs": 1, "seed": 4, "rollout": "async", "checkpoint_every": 512, "vec_env": vec_env}
     reference = train(TrainConfig(steps=2048, out=str(tmp_path / "reference"), **common), progress_bar=False)
     first = train(TrainConfig(steps=1024, out=str(tmp_path / "resumed"), **common), progress_bar=False)
     resumed = train(TrainConfig(**common), resume=first, total_steps=2048, progress_bar=False)
@@ -63,14 +65,45 @@ def test_async_training_resumes_bit_for_bit(tmp_path):
 def test_async_rollouts_are_refused_where_they_do_not_apply():
     with pytest.raises(ValueError, match="rollout must be one of"):
         TrainConfig(rollout="eager")
-    with pytest.raises(ValueError, match="in this process"):
-        TrainConfig(rollout="async", vec_env="subproc")
     from sb3_contrib import RecurrentPPO
 
     from jedp.train.async_rollouts import use_async_rollouts
 
     with pytest.raises(ValueError, match="built for PPO, not RecurrentPPO"):
         use_async_rollouts(RecurrentPPO.__new__(RecurrentPPO))
+
+
+def test_actor_processes_train_exactly_like_threads(async_run, tmp_path):
+    """``--vec-env subproc``: each env's loop runs in its worker process on a copy of the policy, with the same
+    frozen statistics and generator, so the run is the threaded one bit for bit (two rollouts: the generators and
+    statistics carry over)."""
+    cfg = TrainConfig(method="ppo", steps=2048, n_envs=2, out=str(tmp_path), seed=3, rollout="async", vec_env="subproc")
+    run = train(cfg, progress_bar=False)
+    np.testing.assert_array_equal(params(run), params(async_run))
+    assert episode_rows(run) == episode_rows(async_run)
+
+
+def test_an_actor_process_sends_its_exception_back():
+    """A failing loop in a worker comes back as a value (re-raised by ``collect_rollouts``), so the worker lives on."""
+    import gymnasium as gym
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from jedp.train.async_rollouts import FrozenObsNormalizer, _EnvLoop, _run_in_worker
+
+    class Failing(gym.Wrapper):
+        def step(self, action):
+            raise ValueError("env failed")
+
+    env = gym.make("JEDP/Stomach-v0")
+    policy = PPO("MlpPolicy", env, device="cpu", seed=0).policy
+    loop = _EnvLoop(policy, env.observation_space, env.action_space)
+    obs, _ = env.reset(seed=0)
+    payload = pickle.dumps((loop, obs, th.Generator().get_state(), FrozenObsNormalizer(), 4))
+    answer = _run_in_worker(Failing(env), payload)
+    assert isinstance(answer, ValueError) and "env failed" in str(answer)
+    trace, state = _run_in_worker(env, payload)
+    assert len(trace.infos) == 4 and state.dtype == np.uint8
 
 
 def test_a_study_pins_its_rollout_and_older_folders_still_resume():

@@ -327,7 +327,8 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["lockstep", "async"],
         default="lockstep",
         help="lockstep: SB3's rollouts (the policy acts on all envs, then all step); async: each env runs its own "
-        "policy-and-step loop in a thread, observation statistics frozen within a rollout (PPO methods only)",
+        "policy-and-step loop in a thread (with --vec-env subproc: in its worker process, on a copy of the "
+        "policy), observation statistics frozen within a rollout (PPO methods only)",
     )
     tr.add_argument("--out", default="runs", help="parent folder of the run folder")
     tr.add_argument("--hyperparams", default=None, help="rl-zoo3-style YAML (default: jedp/data/ppo.yml)")

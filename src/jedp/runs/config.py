@@ -57,8 +57,8 @@ class TrainConfig:
     SubprocVecEnv, one process per env), ``dummy`` (sequential) or ``auto`` (thread when n_envs > 1)."""
     rollout: str = "lockstep"
     """``lockstep`` (SB3's rollouts: the policy acts on all envs, then all step) or ``async`` (each env runs its
-    own policy-and-step loop in a thread; observation statistics frozen within a rollout; PPO methods only:
-    ``jedp.train.async_rollouts``)."""
+    own policy-and-step loop, in a thread, or with ``vec_env="subproc"`` in its worker process on a copy of the
+    policy; observation statistics frozen within a rollout; PPO methods only: ``jedp.train.async_rollouts``)."""
 
     def __post_init__(self) -> None:
         if self.method not in method_names():
@@ -73,5 +73,3 @@ class TrainConfig:
             raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
         if self.rollout not in ROLLOUTS:
             raise ValueError(f"rollout must be one of {ROLLOUTS}, got {self.rollout!r}")
-        if self.rollout == "async" and self.vec_env == "subproc":
-            raise ValueError("rollout 'async' steps the envs in this process: use vec_env thread, dummy or auto")

@@ -17,6 +17,11 @@ torch's kernels, so the loops overlap. What changes against lockstep PPO (a sema
 - **Each env samples its actions from its own torch generator** (seeded from torch's global RNG, which the run's
   seed seeds), so what an env does never depends on which thread got there first.
 
+With ``vec_env="subproc"`` the loops run in **actor processes** instead of threads: each SB3 subprocess worker
+steps its env with a copy of the policy (sent at every rollout with the frozen statistics and the env's
+generator state), so neither the env's Python nor the policy's forward pass waits for the GIL. The loop is the
+same code with the same inputs, so a run equals the threaded one bit for bit (a test checks it).
+
 Everything else is PPO's: reward normalization, the time-limit bootstrap and the callbacks run after the
 threads, step by step in lockstep order, exactly as ``VecNormalize`` and ``collect_rollouts`` would, so episode
 logs, checkpoints and progress are unchanged. The same seed gives the same run, and a checkpoint (taken between
@@ -28,6 +33,7 @@ PPO's bit for bit (a test checks it): only the two changes above differ.
 from __future__ import annotations
 
 import copy
+import pickle
 import threading
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -40,7 +46,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.distributions import DiagGaussianDistribution, sum_independent_dims
-from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
 
 from jedp.train.thread_vec_env import step_and_reset
 
@@ -104,21 +110,30 @@ class AsyncRolloutPPO(PPO):
             raise ValueError("asynchronous rollouts do not support gSDE (use_sde)")
         norm = self.get_vec_normalize_env()
         inner = norm.venv if norm is not None else env
-        if not isinstance(inner, DummyVecEnv):  # ThreadVecEnv is one
-            raise ValueError(f"asynchronous rollouts need the envs in this process (thread/dummy), got {inner}")
+        if not isinstance(inner, DummyVecEnv | SubprocVecEnv):  # ThreadVecEnv is a DummyVecEnv
+            raise ValueError(f"asynchronous rollouts need thread, dummy or subproc envs, got {inner}")
         self.policy.set_training_mode(False)
         rollout_buffer.reset()
         callback.on_rollout_start()
 
         raw = self._last_original_obs if norm is not None else self._last_obs
-        normalize = _frozen_normalizer(norm)
+        normalize = FrozenObsNormalizer.of(norm)
+        if isinstance(inner, SubprocVecEnv):
+            traces = self._actor_process_loops(inner, raw, normalize, n_rollout_steps)
+        else:
+            traces = self._thread_loops(inner, raw, normalize, n_rollout_steps)
+        return self._replay(env, norm, traces, callback, rollout_buffer, n_rollout_steps)
+
+    def _thread_loops(self, inner: DummyVecEnv, raw: np.ndarray, normalize, n: int) -> list[_Trace]:
+        """Every env's loop in a thread of this process, on the shared policy."""
         gens = self._generators()
         if self._rollout_pool is None:
-            self._rollout_pool = ThreadPoolExecutor(max_workers=env.num_envs, thread_name_prefix="jedp-rollout")
-        self._rollout_abort = threading.Event()
+            self._rollout_pool = ThreadPoolExecutor(max_workers=inner.num_envs, thread_name_prefix="jedp-rollout")
+        self._rollout_abort = abort = threading.Event()
+        loop = _EnvLoop(self.policy, self.observation_space, self.action_space)
         futures = [
-            self._rollout_pool.submit(self._env_loop, inner.envs[i], raw[i], gens[i], normalize, n_rollout_steps)
-            for i in range(env.num_envs)
+            self._rollout_pool.submit(loop.run, inner.envs[i], raw[i], gens[i], normalize, n, abort)
+            for i in range(inner.num_envs)
         ]
         try:
             done, _ = wait(futures, return_when=FIRST_EXCEPTION)
@@ -128,63 +143,28 @@ class AsyncRolloutPPO(PPO):
         except BaseException:
             # A failed loop or a second Ctrl-C: stop the other loops at their next step instead of finishing
             # the rollout that is thrown away.
-            self._rollout_abort.set()
+            abort.set()
             wait(futures)
             raise
-        traces = [f.result() for f in futures]
-        return self._replay(env, norm, traces, callback, rollout_buffer, n_rollout_steps)
+        return [f.result() for f in futures]
 
-    def _env_loop(self, env, obs_raw: np.ndarray, gen: th.Generator, normalize, n: int) -> _Trace:
-        """``n`` policy-and-step iterations on one env (runs in its own thread)."""
-        space = self.action_space
-        tr = _Trace(
-            obs=np.empty((n, *self.observation_space.shape), np.float32),
-            actions=np.empty((n, *space.shape), np.float32),
-            values=np.empty(n, np.float32),
-            log_probs=np.empty(n, np.float32),
-            rewards=np.empty(n, np.float32),
-            dones=np.empty(n, bool),
-            new_obs=np.empty((n, *self.observation_space.shape), np.float32),
-            terminal_values=np.zeros(n, np.float32),
-        )
-        clip = isinstance(space, spaces.Box) and not self.policy.squash_output
-        with th.no_grad():
-            for t in range(n):
-                if self._rollout_abort.is_set():
-                    raise RuntimeError("rollout aborted")
-                obs = normalize(obs_raw)
-                action, value, log_prob = self._act(obs, gen)
-                tr.obs[t], tr.actions[t], tr.values[t], tr.log_probs[t] = obs, action, value, log_prob
-                step_action = np.clip(action, space.low, space.high) if clip else action
-                obs_raw, reward, done, info, _ = step_and_reset(env, step_action)
-                if done and info["TimeLimit.truncated"]:
-                    terminal = th.as_tensor(normalize(info["terminal_observation"])[None])
-                    tr.terminal_values[t] = float(self.policy.predict_values(terminal)[0, 0])
-                tr.rewards[t], tr.dones[t], tr.new_obs[t] = reward, done, obs_raw
-                tr.infos.append(info)
-        return tr
-
-    def _act(self, obs: np.ndarray, gen: th.Generator) -> tuple[np.ndarray, float, float]:
-        """The policy's sample for one observation, with the env's own generator (``ActorCriticPolicy.forward``)."""
-        policy = self.policy
-        obs_t = th.as_tensor(obs[None])
-        features = policy.extract_features(obs_t)
-        if policy.share_features_extractor:
-            latent_pi, latent_vf = policy.mlp_extractor(features)
-        else:
-            latent_pi = policy.mlp_extractor.forward_actor(features[0])
-            latent_vf = policy.mlp_extractor.forward_critic(features[1])
-        # DiagGaussianDistribution.proba_distribution, but local: the policy's ``action_dist`` object is shared by
-        # the threads, and each call would overwrite the others' distribution.
-        if not isinstance(policy.action_dist, DiagGaussianDistribution):
-            kind = type(policy.action_dist).__name__
-            raise ValueError(f"asynchronous rollouts support Gaussian policies, got {kind}")
-        mean = policy.action_net(latent_pi)
-        normal = th.distributions.Normal(mean, th.ones_like(mean) * policy.log_std.exp(), validate_args=False)
-        action = mean + normal.stddev * th.randn(mean.shape, generator=gen)
-        log_prob = sum_independent_dims(normal.log_prob(action))
-        value = policy.value_net(latent_vf)
-        return action[0].numpy(), float(value[0, 0]), float(log_prob[0])
+    def _actor_process_loops(self, inner: SubprocVecEnv, raw: np.ndarray, normalize, n: int) -> list[_Trace]:
+        """Every env's loop in its SB3 worker process, on a copy of the policy; the generators come back advanced."""
+        gens = self._generators()
+        loop = _EnvLoop(self.policy, self.observation_space, self.action_space)
+        # One message per worker before any answer is read, so the workers run at the same time. The outer
+        # training wrapper's ``apply`` (jedp.train.resume_state.SnapshotEnv) runs the loop next to the env.
+        # Plain pickle: the pipe's pickler would move tensors through shared memory.
+        for i, remote in enumerate(inner.remotes):
+            payload = pickle.dumps((loop, raw[i], gens[i].get_state(), normalize, n))
+            remote.send(("env_method", ("apply", (_run_in_worker, payload), {})))
+        answers = [remote.recv() for remote in inner.remotes]
+        for answer in answers:
+            if isinstance(answer, BaseException):
+                raise answer
+        for gen, (_, state) in zip(gens, answers, strict=True):
+            gen.set_state(th.from_numpy(state))
+        return [trace for trace, _ in answers]
 
     def _replay(self, env, norm, traces: list[_Trace], callback, buffer: RolloutBuffer, n: int) -> bool:
         """What lockstep VecNormalize and ``collect_rollouts`` do after each vector step, in step order."""
@@ -231,13 +211,111 @@ class AsyncRolloutPPO(PPO):
         return True
 
 
-def _frozen_normalizer(norm: VecNormalize | None):
-    """``VecNormalize.normalize_obs`` with a copy of the statistics as they are now (they change only between
-    rollouts), without its per-call deepcopy of the observation."""
-    if norm is None or not norm.norm_obs:
-        return lambda obs: np.asarray(obs, np.float32)
-    frozen = copy.deepcopy(norm.obs_rms)
-    return lambda obs: norm._normalize_obs(obs, frozen).astype(np.float32)
+class _EnvLoop:
+    """One env's policy-and-step loop: in a thread on the training policy, or in a worker on a pickled copy."""
+
+    def __init__(self, policy, observation_space: spaces.Space, action_space: spaces.Space) -> None:
+        if not isinstance(policy.action_dist, DiagGaussianDistribution):
+            kind = type(policy.action_dist).__name__
+            raise ValueError(f"asynchronous rollouts support Gaussian policies, got {kind}")
+        self.policy, self.observation_space, self.action_space = policy, observation_space, action_space
+
+    def run(self, env, obs_raw: np.ndarray, gen: th.Generator, normalize, n: int, abort=None) -> _Trace:
+        """``n`` policy-and-step iterations on ``env``; ``abort`` (an Event) stops it at the next step."""
+        space = self.action_space
+        tr = _Trace(
+            obs=np.empty((n, *self.observation_space.shape), np.float32),
+            actions=np.empty((n, *space.shape), np.float32),
+            values=np.empty(n, np.float32),
+            log_probs=np.empty(n, np.float32),
+            rewards=np.empty(n, np.float32),
+            dones=np.empty(n, bool),
+            new_obs=np.empty((n, *self.observation_space.shape), np.float32),
+            terminal_values=np.zeros(n, np.float32),
+        )
+        clip = isinstance(space, spaces.Box) and not self.policy.squash_output
+        with th.no_grad():
+            for t in range(n):
+                if abort is not None and abort.is_set():
+                    raise RuntimeError("rollout aborted")
+                obs = normalize(obs_raw)
+                action, value, log_prob = self._act(obs, gen)
+                tr.obs[t], tr.actions[t], tr.values[t], tr.log_probs[t] = obs, action, value, log_prob
+                step_action = np.clip(action, space.low, space.high) if clip else action
+                obs_raw, reward, done, info, _ = step_and_reset(env, step_action)
+                if done and info["TimeLimit.truncated"]:
+                    terminal = th.as_tensor(normalize(info["terminal_observation"])[None])
+                    tr.terminal_values[t] = float(self.policy.predict_values(terminal)[0, 0])
+                tr.rewards[t], tr.dones[t], tr.new_obs[t] = reward, done, obs_raw
+                tr.infos.append(info)
+        return tr
+
+    def _act(self, obs: np.ndarray, gen: th.Generator) -> tuple[np.ndarray, float, float]:
+        """The policy's sample for one observation, with the env's own generator (``ActorCriticPolicy.forward``)."""
+        policy = self.policy
+        obs_t = th.as_tensor(obs[None])
+        features = policy.extract_features(obs_t)
+        if policy.share_features_extractor:
+            latent_pi, latent_vf = policy.mlp_extractor(features)
+        else:
+            latent_pi = policy.mlp_extractor.forward_actor(features[0])
+            latent_vf = policy.mlp_extractor.forward_critic(features[1])
+        # DiagGaussianDistribution.proba_distribution, but local: the policy's ``action_dist`` object is shared by
+        # the threads, and each call would overwrite the others' distribution.
+        mean = policy.action_net(latent_pi)
+        normal = th.distributions.Normal(mean, th.ones_like(mean) * policy.log_std.exp(), validate_args=False)
+        action = mean + normal.stddev * th.randn(mean.shape, generator=gen)
+        log_prob = sum_independent_dims(normal.log_prob(action))
+        value = policy.value_net(latent_vf)
+        return action[0].numpy(), float(value[0, 0]), float(log_prob[0])
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The copy a worker gets needs the networks: not the optimizer's moments, nor the last training batch's
+        # distribution (tensors of the autograd graph).
+        policy = copy.copy(self.policy)
+        policy.__dict__ = {k: v for k, v in policy.__dict__.items() if k != "optimizer"}
+        policy.action_dist = copy.copy(policy.action_dist)
+        policy.action_dist.distribution = None
+        return {**self.__dict__, "policy": policy}
+
+
+def _run_in_worker(env, payload: bytes) -> tuple[_Trace, np.ndarray] | BaseException:
+    """An actor process's rollout (called through the worker's env): the trace and the generator's new state, or
+    the exception, sent back as a value so that the worker lives on."""
+    try:
+        loop, obs_raw, gen_state, normalize, n = pickle.loads(payload)
+        th.set_num_threads(1)  # as in the training process (jedp.train.runner): the same kernels, bit for bit
+        gen = th.Generator()
+        gen.set_state(gen_state)
+        trace = loop.run(env, obs_raw, gen, normalize, n)
+        return trace, gen.get_state().numpy()  # numpy: the pipe's pickler would share a tensor's memory
+    except Exception as exc:  # re-raised by the training process
+        return exc
+
+
+@dataclass(frozen=True)
+class FrozenObsNormalizer:
+    """``VecNormalize.normalize_obs`` with the statistics as they were when the rollout started (they change only
+    between rollouts), without its per-call deepcopy; picklable, so an actor process gets the same one."""
+
+    mean: np.ndarray | None = None
+    var: np.ndarray | None = None
+    epsilon: float = 1e-8
+    clip_obs: float = 10.0
+
+    @classmethod
+    def of(cls, norm: VecNormalize | None) -> FrozenObsNormalizer:
+        if norm is None or not norm.norm_obs:
+            return cls()
+        return cls(norm.obs_rms.mean.copy(), norm.obs_rms.var.copy(), norm.epsilon, norm.clip_obs)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        if self.mean is None:
+            return np.asarray(obs, np.float32)
+        # VecNormalize._normalize_obs, operation for operation.
+        return np.clip((obs - self.mean) / np.sqrt(self.var + self.epsilon), -self.clip_obs, self.clip_obs).astype(
+            np.float32
+        )
 
 
 def use_async_rollouts(model: Any) -> AsyncRolloutPPO:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import pickle
 import random
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +41,11 @@ class SnapshotEnv(gym.Wrapper):
 
     def set_resume_blob(self, blob: bytes) -> None:
         self.env = pickle.loads(blob)
+
+    def apply(self, fn: Callable[..., Any], *args: Any) -> Any:
+        """``fn(self, *args)`` where the env lives: through ``VecEnv.env_method`` this runs code next to the env in
+        a subprocess worker (an asynchronous rollout's actor process, ``jedp.train.async_rollouts``)."""
+        return fn(self, *args)
 
 
 def capture(model) -> dict[str, Any]:
