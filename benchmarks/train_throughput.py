@@ -140,7 +140,13 @@ def main() -> None:
         default=None,
         help="steps per PPO update whatever the env count (default: ppo.yml's n_steps per env)",
     )
-    ap.add_argument("--vec-env", default="thread", choices=["thread", "subproc", "dummy"])
+    ap.add_argument(
+        "--vec-env",
+        nargs="+",
+        default=["thread"],
+        choices=["thread", "subproc", "dummy"],
+        help="vectorized envs to train with (async + subproc: actor processes, jedp.train.async_rollouts)",
+    )
     ap.add_argument(
         "--rollouts",
         nargs="+",
@@ -156,7 +162,7 @@ def main() -> None:
     configs = list(itertools.product(args.envs, args.methods))
     bound: dict[tuple, list[float]] = {c: [] for c in configs}
     single: dict[tuple, list[float]] = {c: [] for c in configs}
-    variants = list(itertools.product(args.n_envs, args.rollouts))
+    variants = list(itertools.product(args.n_envs, args.rollouts, args.vec_env))
     trained: dict[tuple, list[float]] = {(*c, *v): [] for c in configs for v in variants}
     tmp = Path(tempfile.mkdtemp(prefix="jedp_bench_"))
     t_start, load_start = time.time(), os.getloadavg()
@@ -167,13 +173,13 @@ def main() -> None:
                 single[c].append(env_rate(env_id, method, 1, args.seconds))
                 bound[c].append(env_rate(env_id, method, args.cores, args.seconds))
                 steps = args.steps if method == "ppo" else max(2048, args.steps // 3)
-                for n, r in variants:
-                    rate = train_rate(env_id, method, steps, n, args.vec_env, tmp, r, args.rollout_size)
-                    trained[(*c, n, r)].append(rate)
+                for n, r, v in variants:
+                    rate = train_rate(env_id, method, steps, n, v, tmp, r, args.rollout_size)
+                    trained[(*c, n, r, v)].append(rate)
                 print(
                     f"[{rep + 1}/{args.repeats}] {env_id} {method}: one process {single[c][-1]:.0f}, "
                     f"{args.cores} at once {bound[c][-1]:.0f}, training "
-                    + ", ".join(f"{n} envs {r} {trained[(*c, n, r)][-1]:.0f}" for n, r in variants)
+                    + ", ".join(f"{n} envs {r} {v} {trained[(*c, n, r, v)][-1]:.0f}" for n, r, v in variants)
                     + " steps/s",
                     flush=True,
                 )
@@ -183,12 +189,12 @@ def main() -> None:
     rows = []
     for env_id, method in configs:
         c = (env_id, method)
-        for n, r in variants:
-            t = trained[(*c, n, r)]
+        for n, r, v in variants:
+            t = trained[(*c, n, r, v)]
             ratio = med(t) / med(bound[c])
             verdict = "meets" if ratio >= GOAL[method] else "misses"
             rows.append(
-                f"| {env_id} | {method} | {n} | {_rollout_label(n, args.rollout_size)} | {r} "
+                f"| {env_id} | {method} | {n} | {_rollout_label(n, args.rollout_size)} | {r} | {v} "
                 f"| {med(single[c]):.0f} | {med(bound[c]):.0f} "
                 f"({min(bound[c]):.0f}-{max(bound[c]):.0f}) | {med(bound[c]) / med(single[c]):.2f} "
                 f"| {med(t):.0f} ({min(t):.0f}-{max(t):.0f}) | **{ratio:.2f}** "
@@ -199,7 +205,7 @@ def main() -> None:
         "",
         f"Machine: {platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, MuJoCo "
         f"{mujoco.__version__}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. Training: `jedp train` "
-        f"({args.vec_env} vec env), hyperparameters jedp/data/ppo.yml (10 epochs, batch 256; n_steps "
+        "with hyperparameters jedp/data/ppo.yml (10 epochs, batch 256; n_steps "
         + (f"{args.rollout_size} / envs per env" if args.rollout_size else "512 per env")
         + f"), {args.steps} steps for PPO-RL and {max(2048, args.steps // 3)} for JEDP-RL. "
         f"Bound: {args.cores} single-env processes stepping random actions for {args.seconds:g} s at the same "
@@ -207,16 +213,17 @@ def main() -> None:
         f"{(time.time() - t_start) / 60:.1f} min.",
         f"Command: `python benchmarks/train_throughput.py{_cli_suffix(ap, args)}`",
         "",
-        "| env | method | envs | steps per update | rollout | one process [steps/s] "
+        "| env | method | envs | steps per update | rollout | vec env | one process [steps/s] "
         f"| bound: {args.cores} processes at once [steps/s] | bound / one | training [steps/s] "
         "| training / bound | goal |",
-        "|---|---|---:|---:|---|---:|---:|---:|---:|---:|---|",
+        "|---|---|---:|---:|---|---|---:|---:|---:|---:|---:|---|",
         *rows,
         "",
         "Medians over the repeats (ranges in brackets). JEDP-RL's steps are RL steps, each with 5 probes and a",
         "return move of 20 ms (36 MuJoCo steps instead of 12). Rollout `lockstep` is SB3's (the policy acts on",
-        "all envs, then all step); `async` runs one policy-and-step loop per env in a thread, with the",
-        "observation statistics frozen within a rollout (`jedp.train.async_rollouts`).",
+        "all envs, then all step); `async` runs one policy-and-step loop per env, with the observation",
+        "statistics frozen within a rollout (`jedp.train.async_rollouts`): in a thread with vec env `thread`, in",
+        "the env's worker process on a copy of the policy with `subproc` (actor processes; same results).",
     ]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text("\n".join(lines) + "\n")

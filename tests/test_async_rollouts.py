@@ -106,6 +106,34 @@ def test_an_actor_process_sends_its_exception_back():
     assert len(trace.infos) == 4 and state.dtype == np.uint8
 
 
+def test_the_functional_policy_step_equals_the_modules_bit_for_bit():
+    """The loop's batch-1 policy step on the layers' tensors gives the module path's action, value and log-prob
+    exactly, and a policy that is not a plain MLP takes the module path."""
+    import gymnasium as gym
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from jedp.train.async_rollouts import _EnvLoop, _mlp_layers
+    from jedp.train.hyperparams import load_hyperparams
+
+    env = gym.make("JEDP/Stomach-v0")
+    kwargs = load_hyperparams("JEDP/Stomach-v0")["ppo"]["policy_kwargs"]
+    policy = PPO("MlpPolicy", env, policy_kwargs=kwargs, device="cpu", seed=0).policy
+    fast, slow = (_EnvLoop(policy, env.observation_space, env.action_space) for _ in range(2))
+    slow._layers = False
+    rng = np.random.default_rng(0)
+    with th.no_grad():
+        for seed in range(20):
+            obs = rng.normal(0.0, 3.0, 15).astype(np.float32)
+            a = fast._act(obs, th.Generator().manual_seed(seed))
+            b = slow._act(obs, th.Generator().manual_seed(seed))
+            np.testing.assert_array_equal(a[0], b[0])
+            assert a[1:] == b[1:]
+    assert fast._layers and _mlp_layers(policy) is not None
+    policy.mlp_extractor.policy_net.append(th.nn.Identity())  # not Linear / activation pairs
+    assert _mlp_layers(policy) is None
+
+
 def test_a_study_pins_its_rollout_and_older_folders_still_resume():
     """``jedp reproduce --rollout async`` reaches every training stage; the default leaves settings and stages as
     they were before the option existed (so a study folder from then resumes)."""

@@ -33,6 +33,7 @@ PPO's bit for bit (a test checks it): only the two changes above differ.
 from __future__ import annotations
 
 import copy
+import math
 import pickle
 import threading
 from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
@@ -41,12 +42,14 @@ from typing import Any
 
 import numpy as np
 import torch as th
+import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3 import PPO
 from stable_baselines3.common.buffers import RolloutBuffer
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.distributions import DiagGaussianDistribution, sum_independent_dims
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
+from torch import nn
 
 from jedp.train.thread_vec_env import step_and_reset
 
@@ -219,6 +222,9 @@ class _EnvLoop:
             kind = type(policy.action_dist).__name__
             raise ValueError(f"asynchronous rollouts support Gaussian policies, got {kind}")
         self.policy, self.observation_space, self.action_space = policy, observation_space, action_space
+        self._layers: tuple | bool | None = None  # _mlp_layers(policy), found at the first step
+        # The training process's intra-op thread count (one: jedp.train.runner), also in an actor process.
+        self.torch_threads = th.get_num_threads()
 
     def run(self, env, obs_raw: np.ndarray, gen: th.Generator, normalize, n: int, abort=None) -> _Trace:
         """``n`` policy-and-step iterations on ``env``; ``abort`` (an Event) stops it at the next step."""
@@ -234,6 +240,7 @@ class _EnvLoop:
             terminal_values=np.zeros(n, np.float32),
         )
         clip = isinstance(space, spaces.Box) and not self.policy.squash_output
+        th.set_num_threads(self.torch_threads)
         with th.no_grad():
             for t in range(n):
                 if abort is not None and abort.is_set():
@@ -252,6 +259,10 @@ class _EnvLoop:
 
     def _act(self, obs: np.ndarray, gen: th.Generator) -> tuple[np.ndarray, float, float]:
         """The policy's sample for one observation, with the env's own generator (``ActorCriticPolicy.forward``)."""
+        if self._layers is None:
+            self._layers = _mlp_layers(self.policy) or False
+        if self._layers:
+            return self._act_functional(obs, gen)
         policy = self.policy
         obs_t = th.as_tensor(obs[None])
         features = policy.extract_features(obs_t)
@@ -269,6 +280,26 @@ class _EnvLoop:
         value = policy.value_net(latent_vf)
         return action[0].numpy(), float(value[0, 0]), float(log_prob[0])
 
+    def _act_functional(self, obs: np.ndarray, gen: th.Generator) -> tuple[np.ndarray, float, float]:
+        """``_act`` on the layers' tensors directly: the same kernels in the same order, so the same numbers bit
+        for bit (a test checks it), without the modules' and the distribution's per-call Python (half the time
+        of a batch-1 step on the paper's MLP)."""
+        pi_layers, vf_layers, (aw, ab), (vw, vb) = self._layers
+        x = th.as_tensor(obs[None])
+        latent_pi = x
+        for w, b, act in pi_layers:
+            latent_pi = act(F.linear(latent_pi, w, b))
+        latent_vf = x
+        for w, b, act in vf_layers:
+            latent_vf = act(F.linear(latent_vf, w, b))
+        mean = F.linear(latent_pi, aw, ab)
+        std = th.ones_like(mean) * self.policy.log_std.exp()
+        action = mean + std * th.randn(mean.shape, generator=gen)
+        # Normal.log_prob, operation for operation, summed over the action dimensions.
+        log_prob = (-((action - mean) ** 2) / (2 * std**2) - std.log() - _LOG_SQRT_2PI).sum(dim=1)
+        value = F.linear(latent_vf, vw, vb)
+        return action[0].numpy(), float(value[0, 0]), float(log_prob[0])
+
     def __getstate__(self) -> dict[str, Any]:
         # The copy a worker gets needs the networks: not the optimizer's moments, nor the last training batch's
         # distribution (tensors of the autograd graph).
@@ -276,7 +307,35 @@ class _EnvLoop:
         policy.__dict__ = {k: v for k, v in policy.__dict__.items() if k != "optimizer"}
         policy.action_dist = copy.copy(policy.action_dist)
         policy.action_dist.distribution = None
-        return {**self.__dict__, "policy": policy}
+        return {**self.__dict__, "policy": policy, "_layers": None}
+
+
+_LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
+_ACTIVATIONS = {nn.Tanh: th.tanh, nn.ReLU: th.relu}
+
+
+def _mlp_layers(policy) -> tuple | None:
+    """The (weight, bias, activation) of an MLP policy's actor and critic layers and its two heads, or None where
+    the policy is not SB3's plain MLP on a flat observation (then ``_act`` goes through the modules)."""
+    if type(policy.features_extractor).__name__ != "FlattenExtractor" or getattr(policy, "features_dim", 0) < 1:
+        return None
+
+    def chain(seq) -> list | None:
+        mods = list(seq)
+        if len(mods) % 2 or not all(isinstance(m, nn.Linear) for m in mods[::2]):
+            return None
+        acts = [_ACTIVATIONS.get(type(m)) for m in mods[1::2]]
+        if None in acts:
+            return None
+        return [(lin.weight, lin.bias, act) for lin, act in zip(mods[::2], acts, strict=True)]
+
+    pi, vf = chain(policy.mlp_extractor.policy_net), chain(policy.mlp_extractor.value_net)
+    heads = (policy.action_net, policy.value_net)
+    if pi is None or vf is None or not all(isinstance(h, nn.Linear) and h.bias is not None for h in heads):
+        return None
+    if any(b is None for _, b, _ in pi + vf):
+        return None
+    return pi, vf, (heads[0].weight, heads[0].bias), (heads[1].weight, heads[1].bias)
 
 
 def _run_in_worker(env, payload: bytes) -> tuple[_Trace, np.ndarray] | BaseException:
@@ -284,7 +343,6 @@ def _run_in_worker(env, payload: bytes) -> tuple[_Trace, np.ndarray] | BaseExcep
     the exception, sent back as a value so that the worker lives on."""
     try:
         loop, obs_raw, gen_state, normalize, n = pickle.loads(payload)
-        th.set_num_threads(1)  # as in the training process (jedp.train.runner): the same kernels, bit for bit
         gen = th.Generator()
         gen.set_state(gen_state)
         trace = loop.run(env, obs_raw, gen, normalize, n)
