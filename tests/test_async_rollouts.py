@@ -146,7 +146,8 @@ def test_a_study_pins_its_rollout_and_older_folders_still_resume():
     assert all("rollout" not in s.params for s in build_grid(default))
     fast = StudyConfig(budget="smoke", rollout="async")
     assert fast.settings()["rollout"] == "async"
-    assert all(s.params["rollout"] == "async" for s in build_grid(fast) if s.kind != EVALUATE)
+    trainings = [s for s in build_grid(fast) if s.kind != EVALUATE]
+    assert all(s.params["rollout"] == "async" and s.params["vec_env"] == "subproc" for s in trainings)
     with pytest.raises(ValueError, match="built for PPO"):
         StudyConfig(methods=("ppo", "recurrent-ppo"), rollout="async")
 

@@ -129,6 +129,8 @@ def build_grid(config: StudyConfig) -> list[Stage]:
         common = {"n_envs": config.n_envs, "checkpoint_every": b.checkpoint_every, "seed": seed}
         if config.rollout != "lockstep":  # absent by default: the stages of older folders stay as they were
             common["rollout"] = config.rollout
+            # Actor processes: the threaded loops' results bit for bit, without a shared GIL (faster).
+            common["vec_env"] = "subproc"
         for m in config.methods:
             params = {**common, "method": m, "env_id": config.train_env, "steps": b.train_steps}
             cost = get_method(m).step_cost
