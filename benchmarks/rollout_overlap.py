@@ -23,7 +23,6 @@ to the bound of its own repeat. Run: ``python benchmarks/rollout_overlap.py`` on
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
 import os
 import platform
 import queue
@@ -41,7 +40,7 @@ import torch as th
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import jedp  # noqa: F401  (registers the envs)
 from jedp.train.thread_vec_env import ThreadVecEnv
-from train_throughput import env_rate
+from train_throughput import env_rate, summed_rate
 
 
 def make_policy(env_id: str):
@@ -151,18 +150,7 @@ def _actor_process(env_id: str, n_envs: int, seconds: float, seed: int, barrier,
 
 def actor_processes(env_id: str, processes: int, n_envs: int, seconds: float) -> float:
     """Summed env steps/s of ``processes`` actor processes at once."""
-    ctx = mp.get_context("spawn")
-    barrier, out = ctx.Barrier(processes), ctx.Queue()
-    procs = [
-        ctx.Process(target=_actor_process, args=(env_id, n_envs, seconds, 100 + 10 * i, barrier, out))
-        for i in range(processes)
-    ]
-    for p in procs:
-        p.start()
-    rates = [out.get(timeout=600) for _ in procs]
-    for p in procs:
-        p.join()
-    return sum(rates)
+    return summed_rate(_actor_process, [(env_id, n_envs, seconds, 100 + 10 * i) for i in range(processes)])
 
 
 def main() -> None:

@@ -65,19 +65,23 @@ def _step_env(env_id: str, method: str, seconds: float, seed: int, barrier, out)
     env.close()
 
 
-def env_rate(env_id: str, method: str, processes: int, seconds: float) -> float:
-    """Summed steps/s of ``processes`` single-env processes stepping at the same time."""
+def summed_rate(target, args_of: list[tuple]) -> float:
+    """Start one spawned process per ``args_of`` entry, running ``target(*args, barrier, out)``, which waits at
+    the barrier with the others and puts its steps/s on ``out``; return the sum."""
     ctx = mp.get_context("spawn")
-    barrier, out = ctx.Barrier(processes), ctx.Queue()
-    procs = [
-        ctx.Process(target=_step_env, args=(env_id, method, seconds, 100 + i, barrier, out)) for i in range(processes)
-    ]
+    barrier, out = ctx.Barrier(len(args_of)), ctx.Queue()
+    procs = [ctx.Process(target=target, args=(*args, barrier, out)) for args in args_of]
     for p in procs:
         p.start()
     rates = [out.get(timeout=600) for _ in procs]
     for p in procs:
         p.join()
     return sum(rates)
+
+
+def env_rate(env_id: str, method: str, processes: int, seconds: float) -> float:
+    """Summed steps/s of ``processes`` single-env processes stepping at the same time."""
+    return summed_rate(_step_env, [(env_id, method, seconds, 100 + i) for i in range(processes)])
 
 
 def hyperparams_with_rollout(n_envs: int, rollout_size: int, tmp: Path) -> str:
