@@ -99,10 +99,11 @@ def test_an_actor_process_sends_its_exception_back():
     policy = PPO("MlpPolicy", env, device="cpu", seed=0).policy
     loop = _EnvLoop(policy, env.observation_space, env.action_space)
     obs, _ = env.reset(seed=0)
-    payload = pickle.dumps((loop, obs, th.Generator().get_state(), FrozenObsNormalizer(), 4))
-    answer = _run_in_worker(Failing(env), payload)
+    loop_blob = pickle.dumps(loop)
+    payload = pickle.dumps((obs, th.Generator().get_state(), FrozenObsNormalizer(), 4))
+    answer = _run_in_worker(Failing(env), loop_blob, payload)
     assert isinstance(answer, ValueError) and "env failed" in str(answer)
-    trace, state = _run_in_worker(env, payload)
+    trace, state = _run_in_worker(env, loop_blob, payload)
     assert len(trace.infos) == 4 and state.dtype == np.uint8
 
 
@@ -120,7 +121,7 @@ def test_the_functional_policy_step_equals_the_modules_bit_for_bit():
     kwargs = load_hyperparams("JEDP/Stomach-v0")["ppo"]["policy_kwargs"]
     policy = PPO("MlpPolicy", env, policy_kwargs=kwargs, device="cpu", seed=0).policy
     fast, slow = (_EnvLoop(policy, env.observation_space, env.action_space) for _ in range(2))
-    slow._layers = False
+    slow._layers = None
     rng = np.random.default_rng(0)
     with th.no_grad():
         for seed in range(20):

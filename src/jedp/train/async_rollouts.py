@@ -80,10 +80,9 @@ class AsyncRolloutPPO(PPO):
 
     _rollout_generators: list[th.Generator] | None = None
     _rollout_pool: ThreadPoolExecutor | None = None
-    _rollout_abort: threading.Event | None = None
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_rollout_generators", "_rollout_pool", "_rollout_abort"]
+        return [*super()._excluded_save_params(), "_rollout_generators", "_rollout_pool"]
 
     # ------------------------------------------------------------ generators (exact resume)
     def rollout_generator_states(self) -> list[th.Tensor]:
@@ -132,7 +131,7 @@ class AsyncRolloutPPO(PPO):
         gens = self._generators()
         if self._rollout_pool is None:
             self._rollout_pool = ThreadPoolExecutor(max_workers=inner.num_envs, thread_name_prefix="jedp-rollout")
-        self._rollout_abort = abort = threading.Event()
+        abort = threading.Event()
         loop = _EnvLoop(self.policy, self.observation_space, self.action_space)
         futures = [
             self._rollout_pool.submit(loop.run, inner.envs[i], raw[i], gens[i], normalize, n, abort)
@@ -157,10 +156,11 @@ class AsyncRolloutPPO(PPO):
         loop = _EnvLoop(self.policy, self.observation_space, self.action_space)
         # One message per worker before any answer is read, so the workers run at the same time. The outer
         # training wrapper's ``apply`` (jedp.train.resume_state.SnapshotEnv) runs the loop next to the env.
-        # Plain pickle: the pipe's pickler would move tensors through shared memory.
+        # Plain pickle (the pipe's pickler would move tensors through shared memory), the policy once for all.
+        loop_blob = pickle.dumps(loop)
         for i, remote in enumerate(inner.remotes):
-            payload = pickle.dumps((loop, raw[i], gens[i].get_state(), normalize, n))
-            remote.send(("env_method", ("apply", (_run_in_worker, payload), {})))
+            payload = pickle.dumps((raw[i], gens[i].get_state(), normalize, n))
+            remote.send(("env_method", ("apply", (_run_in_worker, loop_blob, payload), {})))
         answers = [remote.recv() for remote in inner.remotes]
         for answer in answers:
             if isinstance(answer, BaseException):
@@ -222,7 +222,7 @@ class _EnvLoop:
             kind = type(policy.action_dist).__name__
             raise ValueError(f"asynchronous rollouts support Gaussian policies, got {kind}")
         self.policy, self.observation_space, self.action_space = policy, observation_space, action_space
-        self._layers: tuple | bool | None = None  # _mlp_layers(policy), found at the first step
+        self._layers = _mlp_layers(policy)  # None: not a plain MLP, so _act goes through the modules
         # The training process's intra-op thread count (one: jedp.train.runner), also in an actor process.
         self.torch_threads = th.get_num_threads()
 
@@ -259,8 +259,6 @@ class _EnvLoop:
 
     def _act(self, obs: np.ndarray, gen: th.Generator) -> tuple[np.ndarray, float, float]:
         """The policy's sample for one observation, with the env's own generator (``ActorCriticPolicy.forward``)."""
-        if self._layers is None:
-            self._layers = _mlp_layers(self.policy) or False
         if self._layers:
             return self._act_functional(obs, gen)
         policy = self.policy
@@ -307,7 +305,8 @@ class _EnvLoop:
         policy.__dict__ = {k: v for k, v in policy.__dict__.items() if k != "optimizer"}
         policy.action_dist = copy.copy(policy.action_dist)
         policy.action_dist.distribution = None
-        return {**self.__dict__, "policy": policy, "_layers": None}
+        # ``_layers`` holds the same parameter tensors, which pickle keeps shared with the copy's modules.
+        return {**self.__dict__, "policy": policy}
 
 
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
@@ -338,11 +337,12 @@ def _mlp_layers(policy) -> tuple | None:
     return pi, vf, (heads[0].weight, heads[0].bias), (heads[1].weight, heads[1].bias)
 
 
-def _run_in_worker(env, payload: bytes) -> tuple[_Trace, np.ndarray] | BaseException:
+def _run_in_worker(env, loop_blob: bytes, payload: bytes) -> tuple[_Trace, np.ndarray] | BaseException:
     """An actor process's rollout (called through the worker's env): the trace and the generator's new state, or
     the exception, sent back as a value so that the worker lives on."""
     try:
-        loop, obs_raw, gen_state, normalize, n = pickle.loads(payload)
+        loop: _EnvLoop = pickle.loads(loop_blob)
+        obs_raw, gen_state, normalize, n = pickle.loads(payload)
         gen = th.Generator()
         gen.set_state(gen_state)
         trace = loop.run(env, obs_raw, gen, normalize, n)
