@@ -198,7 +198,7 @@ def main() -> None:
             ratio = med(t) / med(bound[c])
             verdict = "meets" if ratio >= GOAL[method] else "misses"
             rows.append(
-                f"| {env_id} | {method} | {n} | {_rollout_label(n, args.rollout_size)} | {r} | {v} "
+                f"| {env_id} | {method} | {n} | {_rollout_label(env_id, n, args.rollout_size)} | {r} | {v} "
                 f"| {med(single[c]):.0f} | {med(bound[c]):.0f} "
                 f"({min(bound[c]):.0f}-{max(bound[c]):.0f}) | {med(bound[c]) / med(single[c]):.2f} "
                 f"| {med(t):.0f} ({min(t):.0f}-{max(t):.0f}) | **{ratio:.2f}** "
@@ -210,7 +210,7 @@ def main() -> None:
         f"Machine: {platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, MuJoCo "
         f"{mujoco.__version__}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. Training: `jedp train` "
         "with hyperparameters jedp/data/ppo.yml (10 epochs, batch 256; n_steps "
-        + (f"{args.rollout_size} / envs per env" if args.rollout_size else "512 per env")
+        + (f"{args.rollout_size} / envs per env" if args.rollout_size else f"{_n_steps(args.envs[0])} per env")
         + f"), {args.steps} steps for PPO-RL and {max(2048, args.steps // 3)} for JEDP-RL. "
         f"Bound: {args.cores} single-env processes stepping random actions for {args.seconds:g} s at the same "
         f"time. {args.repeats} interleaved repeats; load average at start {load_start[0]:.2f}; wall time "
@@ -234,8 +234,15 @@ def main() -> None:
     print("\n".join(lines))
 
 
-def _rollout_label(n_envs: int, rollout_size: int | None) -> str:
-    per_env = rollout_size // n_envs if rollout_size else 512
+def _n_steps(env_id: str) -> int:
+    """ppo.yml's rollout steps per env for ``env_id``."""
+    from jedp.train.hyperparams import load_hyperparams
+
+    return int(load_hyperparams(env_id)["ppo"]["n_steps"])
+
+
+def _rollout_label(env_id: str, n_envs: int, rollout_size: int | None) -> str:
+    per_env = rollout_size // n_envs if rollout_size else _n_steps(env_id)
     return f"{per_env * n_envs} ({n_envs} x {per_env})"
 
 
