@@ -121,6 +121,7 @@ def test_the_functional_policy_step_equals_the_modules_bit_for_bit():
     kwargs = load_hyperparams("JEDP/Stomach-v0")["ppo"]["policy_kwargs"]
     policy = PPO("MlpPolicy", env, policy_kwargs=kwargs, device="cpu", seed=0).policy
     fast, slow = (_EnvLoop(policy, env.observation_space, env.action_space) for _ in range(2))
+    fast._numpy = slow._numpy = None  # the exact (torch) step
     slow._layers = None
     rng = np.random.default_rng(0)
     with th.no_grad():
@@ -133,6 +134,39 @@ def test_the_functional_policy_step_equals_the_modules_bit_for_bit():
     assert fast._layers and _mlp_layers(policy) is not None
     policy.mlp_extractor.policy_net.append(th.nn.Identity())  # not Linear / activation pairs
     assert _mlp_layers(policy) is None
+
+
+def test_the_numpy_policy_step_equals_torchs_up_to_float32_rounding():
+    """The default batch-1 step (numpy float32) draws the same noise from the env's generator and gives torch's
+    action, value and log-prob to float32 rounding, for tanh and ReLU MLPs; ``exact`` selects torch's kernels."""
+    import gymnasium as gym
+    import torch as th
+    from stable_baselines3 import PPO
+
+    from jedp.train.async_rollouts import _EnvLoop
+
+    env = gym.make("JEDP/Stomach-v0")
+    for activation in (th.nn.Tanh, th.nn.ReLU):
+        kwargs = {"net_arch": {"pi": [64, 32], "vf": [64, 32]}, "activation_fn": activation, "log_std_init": -0.5}
+        policy = PPO("MlpPolicy", env, policy_kwargs=kwargs, device="cpu", seed=0).policy
+        fast, exact = (_EnvLoop(policy, env.observation_space, env.action_space) for _ in range(2))
+        exact._numpy = None
+        assert fast._numpy is not None
+        rng = np.random.default_rng(1)
+        with th.no_grad():
+            for seed in range(20):
+                obs = rng.normal(0.0, 3.0, 15).astype(np.float32)
+                gens = [th.Generator().manual_seed(seed) for _ in range(2)]
+                a, b = fast._act(obs, gens[0]), exact._act(obs, gens[1])
+                assert a[0].dtype == np.float32
+                np.testing.assert_allclose(a[0], b[0], rtol=1e-5, atol=1e-6)
+                np.testing.assert_allclose(a[1:], b[1:], rtol=1e-5, atol=1e-5)
+                assert th.equal(gens[0].get_state(), gens[1].get_state())  # the same draws
+    _EnvLoop.exact = True
+    try:
+        assert _EnvLoop(policy, env.observation_space, env.action_space)._numpy is None
+    finally:
+        _EnvLoop.exact = False
 
 
 def test_a_study_pins_its_rollout_and_older_folders_still_resume():
@@ -199,7 +233,7 @@ def test_async_rollouts_equal_lockstep_ones_without_their_two_changes(tmp_path, 
     import torch as th
     import yaml
 
-    from jedp.train.async_rollouts import AsyncRolloutPPO
+    from jedp.train.async_rollouts import AsyncRolloutPPO, _EnvLoop
     from jedp.train.hyperparams import DEFAULT_HYPERPARAMS
 
     table = yaml.safe_load(DEFAULT_HYPERPARAMS.read_text())
@@ -208,6 +242,7 @@ def test_async_rollouts_equal_lockstep_ones_without_their_two_changes(tmp_path, 
     hp = tmp_path / "ppo.yml"
     hp.write_text(yaml.safe_dump(table))
     monkeypatch.setattr(AsyncRolloutPPO, "_generators", lambda self: [th.default_generator])
+    monkeypatch.setattr(_EnvLoop, "exact", True)  # torch's kernels: lockstep PPO's numbers bit for bit
     common = {"method": "ppo", "steps": 1024, "n_envs": 1, "seed": 1, "hyperparams": str(hp)}  # two updates
     runs = {
         r: train(TrainConfig(rollout=r, out=str(tmp_path / r), **common), progress_bar=False)

@@ -16,6 +16,9 @@ torch's kernels, so the loops overlap. What changes against lockstep PPO (a sema
   policy and the stored observations use the same frozen statistics.
 - **Each env samples its actions from its own torch generator** (seeded from torch's global RNG, which the run's
   seed seeds), so what an env does never depends on which thread got there first.
+- **The batch-1 policy step runs in numpy float32** (``_NumpyPolicyStep``, ~5x cheaper than torch's per-call
+  dispatch): its actions, values and log-probs equal torch's up to float32 rounding. ``_EnvLoop.exact`` selects
+  torch's kernels instead.
 
 With ``vec_env="subproc"`` the loops run in **actor processes** instead of threads: each SB3 subprocess worker
 steps its env with a copy of the policy (sent at every rollout with the frozen statistics and the env's
@@ -26,8 +29,8 @@ Everything else is PPO's: reward normalization, the time-limit bootstrap and the
 threads, step by step in lockstep order, exactly as ``VecNormalize`` and ``collect_rollouts`` would, so episode
 logs, checkpoints and progress are unchanged. The same seed gives the same run, and a checkpoint (taken between
 rollouts) holds the generators' states, so a resumed run equals an uninterrupted one. With observation
-normalization off and the actions drawn from torch's global RNG, one env's asynchronous training equals lockstep
-PPO's bit for bit (a test checks it): only the two changes above differ.
+normalization off, the actions drawn from torch's global RNG and the exact policy step, one env's asynchronous
+training equals lockstep PPO's bit for bit (a test checks it): only the changes above differ.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ from stable_baselines3.common.distributions import DiagGaussianDistribution, sum
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecNormalize
 from torch import nn
 
+from jedp.train.normalize_replay import NormalizeReplay
 from jedp.train.thread_vec_env import step_and_reset
 
 __all__ = ["AsyncRolloutPPO", "use_async_rollouts"]
@@ -170,52 +174,59 @@ class AsyncRolloutPPO(PPO):
         return [trace for trace, _ in answers]
 
     def _replay(self, env, norm, traces: list[_Trace], callback, buffer: RolloutBuffer, n: int) -> bool:
-        """What lockstep VecNormalize and ``collect_rollouts`` do after each vector step, in step order."""
+        """What lockstep VecNormalize and ``collect_rollouts`` do after each vector step, in step order. The
+        arithmetic that no callback can change (the normalizer's statistics, the normalized observations and
+        rewards, the buffer's contents) runs on whole arrays first, with the same numbers bit for bit
+        (:mod:`jedp.train.normalize_replay`); the callbacks still see every step, with the VecNormalize in its
+        state of that step."""
+        raw_obs = np.stack([tr.new_obs for tr in traces], axis=1)  # (n, n_envs, *obs_shape)
+        raw_rewards = np.stack([tr.rewards for tr in traces], axis=1)
+        dones = np.stack([tr.dones for tr in traces], axis=1)
+        replay = NormalizeReplay(norm, raw_obs, raw_rewards, dones) if norm is not None else None
+        new_obs, rewards = (raw_obs, raw_rewards) if replay is None else (replay.obs, replay.rewards)
         for t in range(n):
-            raw_obs = np.stack([tr.new_obs[t] for tr in traces])
-            rewards = np.array([tr.rewards[t] for tr in traces], np.float32)
-            dones = np.array([tr.dones[t] for tr in traces])
             infos = [tr.infos[t] for tr in traces]
-            if norm is not None:
-                norm.old_obs, norm.old_reward = raw_obs, rewards
-                if norm.training and norm.norm_obs:
-                    norm.obs_rms.update(raw_obs)  # takes effect in the next rollout
-                if norm.training:
-                    norm._update_reward(rewards)
-                rewards = norm.normalize_reward(rewards)
-                for idx in np.flatnonzero(dones):
-                    infos[idx]["terminal_observation"] = norm.normalize_obs(infos[idx]["terminal_observation"])
-                norm.returns[dones] = 0
-            new_obs = raw_obs if norm is None else norm.normalize_obs(raw_obs)
+            if replay is not None:
+                replay.apply(t, infos)
             self.num_timesteps += env.num_envs
-            callback.update_locals({"new_obs": new_obs, "rewards": rewards, "dones": dones, "infos": infos})
+            callback.update_locals({"new_obs": new_obs[t], "rewards": rewards[t], "dones": dones[t], "infos": infos})
             if not callback.on_step():
                 return False
-            self._update_info_buffer(infos, dones)
-            rewards = rewards + self.gamma * np.array([tr.terminal_values[t] for tr in traces], np.float32)
-            buffer.add(
-                np.stack([tr.obs[t] for tr in traces]),
-                np.stack([tr.actions[t] for tr in traces]),
-                rewards,
-                self._last_episode_starts,
-                th.as_tensor(np.array([tr.values[t] for tr in traces])),
-                th.as_tensor(np.array([tr.log_probs[t] for tr in traces])),
-            )
-            self._last_episode_starts = dones
-        raw_last = np.stack([tr.new_obs[-1] for tr in traces])
-        self._last_obs = raw_last if norm is None else norm.normalize_obs(raw_last)
+            self._update_info_buffer(infos, dones[t])
+        self._fill(buffer, traces, rewards, dones)
+        self._last_obs = new_obs[-1]
         if norm is not None:
-            self._last_original_obs = raw_last
+            self._last_original_obs = raw_obs[-1]
         with th.no_grad():
             values = self.policy.predict_values(th.as_tensor(self._last_obs))
-        buffer.compute_returns_and_advantage(last_values=values, dones=dones)
-        callback.update_locals({"new_obs": self._last_obs, "dones": dones})
+        buffer.compute_returns_and_advantage(last_values=values, dones=dones[-1])
+        callback.update_locals({"new_obs": self._last_obs, "dones": dones[-1]})
         callback.on_rollout_end()
         return True
+
+    def _fill(self, buffer: RolloutBuffer, traces: list[_Trace], rewards: np.ndarray, dones: np.ndarray) -> None:
+        """``RolloutBuffer.add`` for every step at once (the same values in the same arrays): the time-limit
+        bootstrap added to the rewards, each step's episode starts the previous step's dones."""
+        n, n_envs = dones.shape
+        bootstrap = np.stack([tr.terminal_values for tr in traces], axis=1)
+        buffer.observations[:n] = np.stack([tr.obs for tr in traces], axis=1).reshape(buffer.observations[:n].shape)
+        buffer.actions[:n] = np.stack([tr.actions for tr in traces], axis=1).reshape((n, n_envs, buffer.action_dim))
+        buffer.rewards[:n] = rewards + self.gamma * bootstrap
+        buffer.episode_starts[0] = self._last_episode_starts
+        buffer.episode_starts[1:n] = dones[:-1]
+        buffer.values[:n] = np.stack([tr.values for tr in traces], axis=1)
+        buffer.log_probs[:n] = np.stack([tr.log_probs for tr in traces], axis=1)
+        buffer.pos = n
+        buffer.full = n == buffer.buffer_size
+        self._last_episode_starts = dones[-1]
 
 
 class _EnvLoop:
     """One env's policy-and-step loop: in a thread on the training policy, or in a worker on a pickled copy."""
+
+    exact: bool = False
+    """True: the batch-1 policy step runs torch's kernels, so its numbers are lockstep PPO's bit for bit; False
+    (the default): it runs in numpy, equal to them up to float32 rounding (a test checks it) and ~5x cheaper."""
 
     def __init__(self, policy, observation_space: spaces.Space, action_space: spaces.Space) -> None:
         if not isinstance(policy.action_dist, DiagGaussianDistribution):
@@ -223,6 +234,8 @@ class _EnvLoop:
             raise ValueError(f"asynchronous rollouts support Gaussian policies, got {kind}")
         self.policy, self.observation_space, self.action_space = policy, observation_space, action_space
         self._layers = _mlp_layers(policy)  # None: not a plain MLP, so _act goes through the modules
+        # The batch-1 step in numpy (a float32 copy of this rollout's weights): a fifth of torch's per-call cost.
+        self._numpy = None if self._layers is None or self.exact else _NumpyPolicyStep(self._layers, policy.log_std)
         # The training process's intra-op thread count (one: jedp.train.runner), also in an actor process.
         self.torch_threads = th.get_num_threads()
 
@@ -259,6 +272,8 @@ class _EnvLoop:
 
     def _act(self, obs: np.ndarray, gen: th.Generator) -> tuple[np.ndarray, float, float]:
         """The policy's sample for one observation, with the env's own generator (``ActorCriticPolicy.forward``)."""
+        if self._numpy is not None:
+            return self._numpy(obs, th.randn((1, self._numpy.action_dim), generator=gen).numpy()[0])
         if self._layers:
             return self._act_functional(obs, gen)
         policy = self.policy
@@ -311,6 +326,41 @@ class _EnvLoop:
 
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 _ACTIVATIONS = {nn.Tanh: th.tanh, nn.ReLU: th.relu}
+_NUMPY_ACTIVATIONS = {th.tanh: np.tanh, th.relu: lambda x: np.maximum(x, np.float32(0))}
+
+
+class _NumpyPolicyStep:
+    """``_EnvLoop._act_functional`` in numpy float32, on a copy of the layers' weights taken when the rollout starts
+    (the weights change only between rollouts). At batch 1 a numpy call costs ~1 us against torch's ~5-10 us
+    dispatch, and the step is ~20 calls; the numbers differ from torch's only by float32 rounding (the kernels sum
+    in another order), which PPO's ratio exp(log_prob_new - log_prob_old) absorbs."""
+
+    def __init__(self, layers: tuple, log_std: th.Tensor) -> None:
+        def copy_of(w: th.Tensor, b: th.Tensor, act=None) -> tuple:
+            # Weights transposed once, so that each layer is x @ W + b on a contiguous matrix.
+            return w.detach().numpy().T.copy(), b.detach().numpy().copy(), _NUMPY_ACTIVATIONS.get(act)
+
+        pi_layers, vf_layers, action_head, value_head = layers
+        self.pi = [copy_of(*layer) for layer in pi_layers]
+        self.vf = [copy_of(*layer) for layer in vf_layers]
+        self.action_head, self.value_head = copy_of(*action_head), copy_of(*value_head)
+        self.std = np.exp(log_std.detach().numpy()).astype(np.float32)
+        self.log_std = np.log(self.std)
+        self.action_dim = len(self.std)
+
+    @staticmethod
+    def _mlp(x: np.ndarray, layers: list, head: tuple) -> np.ndarray:
+        for w, b, act in layers:
+            x = act(x @ w + b)
+        return x @ head[0] + head[1]
+
+    def __call__(self, obs: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, float, float]:
+        x = np.asarray(obs, np.float32)
+        mean = self._mlp(x, self.pi, self.action_head)
+        action = mean + self.std * noise
+        log_prob = (-((action - mean) ** 2) / (2 * self.std**2) - self.log_std - np.float32(_LOG_SQRT_2PI)).sum()
+        value = self._mlp(x, self.vf, self.value_head)
+        return action, float(value[0]), float(log_prob)
 
 
 def _mlp_layers(policy) -> tuple | None:
