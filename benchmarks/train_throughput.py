@@ -11,7 +11,8 @@ ratios):
   vectorized env, env steps per second of the whole run including PPO's updates. ``--rollout-size R`` keeps
   the steps per PPO update at R whatever the env count (``n_steps = R / envs``, written to a copy of
   jedp/data/ppo.yml); without it every env collects ppo.yml's ``n_steps``.
-- **ratio**: training / bound. Issue 12's goals: PPO-RL >= 0.6, JEDP-RL >= 0.5.
+- **ratio**: training / bound, each training against the mean of the bounds measured just before and just after
+  it (the host's speed drifts within minutes). Issue 12's goals: PPO-RL >= 0.6, JEDP-RL >= 0.5.
 
 Every configuration runs ``--repeats`` times, interleaved, and the table reports medians (and ranges).
 
@@ -158,6 +159,14 @@ def main() -> None:
         choices=["lockstep", "async"],
         help="rollout collections to time (jedp train --rollout), each against the same bound",
     )
+    ap.add_argument(
+        "--pairs",
+        nargs="+",
+        default=None,
+        metavar="ROLLOUT:VECENV",
+        help="time only these rollout / vec env pairs (e.g. lockstep:thread async:subproc) instead of every "
+        "combination of --rollouts and --vec-env",
+    )
     ap.add_argument("--cores", type=int, default=cores, help="processes of the bound")
     ap.add_argument("--seconds", type=float, default=10.0, help="stepping time of each bound measurement")
     ap.add_argument("--repeats", type=int, default=2)
@@ -166,8 +175,14 @@ def main() -> None:
     configs = list(itertools.product(args.envs, args.methods))
     bound: dict[tuple, list[float]] = {c: [] for c in configs}
     single: dict[tuple, list[float]] = {c: [] for c in configs}
-    variants = list(itertools.product(args.n_envs, args.rollouts, args.vec_env))
+    pairs = [tuple(p.split(":")) for p in args.pairs] if args.pairs else itertools.product(args.rollouts, args.vec_env)
+    pairs = list(pairs)
+    for pair in pairs:
+        if len(pair) != 2 or pair[0] not in ("lockstep", "async") or pair[1] not in ("thread", "subproc", "dummy"):
+            raise SystemExit(f"--pairs takes ROLLOUT:VECENV (lockstep|async : thread|subproc|dummy), got {pair}")
+    variants = [(n, r, v) for n in args.n_envs for r, v in pairs]
     trained: dict[tuple, list[float]] = {(*c, *v): [] for c in configs for v in variants}
+    ratios: dict[tuple, list[float]] = {(*c, *v): [] for c in configs for v in variants}
     tmp = Path(tempfile.mkdtemp(prefix="jedp_bench_"))
     t_start, load_start = time.time(), os.getloadavg()
     try:
@@ -180,6 +195,11 @@ def main() -> None:
                 for n, r, v in variants:
                     rate = train_rate(env_id, method, steps, n, v, tmp, r, args.rollout_size)
                     trained[(*c, n, r, v)].append(rate)
+                    # A bound after every training: its ratio is against the bounds just before and after it,
+                    # since this host's speed drifts by tens of percent within minutes.
+                    before = bound[c][-1]
+                    bound[c].append(env_rate(env_id, method, args.cores, args.seconds))
+                    ratios[(*c, n, r, v)].append(rate / statistics.mean([before, bound[c][-1]]))
                 print(
                     f"[{rep + 1}/{args.repeats}] {env_id} {method}: one process {single[c][-1]:.0f}, "
                     f"{args.cores} at once {bound[c][-1]:.0f}, training "
@@ -195,13 +215,14 @@ def main() -> None:
         c = (env_id, method)
         for n, r, v in variants:
             t = trained[(*c, n, r, v)]
-            ratio = med(t) / med(bound[c])
+            ratio = med(ratios[(*c, n, r, v)])
             verdict = "meets" if ratio >= GOAL[method] else "misses"
             rows.append(
                 f"| {env_id} | {method} | {n} | {_rollout_label(env_id, n, args.rollout_size)} | {r} | {v} "
                 f"| {med(single[c]):.0f} | {med(bound[c]):.0f} "
                 f"({min(bound[c]):.0f}-{max(bound[c]):.0f}) | {med(bound[c]) / med(single[c]):.2f} "
                 f"| {med(t):.0f} ({min(t):.0f}-{max(t):.0f}) | **{ratio:.2f}** "
+                f"({min(ratios[(*c, n, r, v)]):.2f}-{max(ratios[(*c, n, r, v)]):.2f}) "
                 f"| >= {GOAL[method]} ({verdict}) |"
             )
     lines = [
@@ -223,7 +244,10 @@ def main() -> None:
         "|---|---|---:|---:|---|---|---:|---:|---:|---:|---:|---|",
         *rows,
         "",
-        "Medians over the repeats (ranges in brackets). JEDP-RL's steps are RL steps, each with 5 probes and a",
+        "Medians over the repeats (ranges in brackets). The bound is measured before the first training of each",
+        "env and method and after every training; each training's ratio is against the mean of the bounds just",
+        "before and just after it (this host's speed drifts within minutes), and the table shows their median.",
+        "JEDP-RL's steps are RL steps, each with 5 probes and a",
         "return move of 20 ms (36 MuJoCo steps instead of 12). Rollout `lockstep` is SB3's (the policy acts on",
         "all envs, then all step); `async` runs one policy-and-step loop per env, with the observation",
         "statistics frozen within a rollout (`jedp.train.async_rollouts`): in a thread with vec env `thread`, in",
