@@ -32,6 +32,7 @@ import cProfile  # noqa: E402
 import io  # noqa: E402
 import platform  # noqa: E402
 import pstats  # noqa: E402
+import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from dataclasses import dataclass, field  # noqa: E402
@@ -57,6 +58,7 @@ class Result:
     scenario: str
     steps: int
     wall_s: float
+    repeat: int = 0
     resets: int = 0
     reset_s: float = 0.0
     contact_steps: int = 0
@@ -286,6 +288,28 @@ def machine_description() -> dict[str, str]:
     }
 
 
+def relative_rates(results: list[Result]) -> list[str]:
+    """Each env's RL steps/s over the first env's, per scenario, within each repeat (the cases of one repeat run
+    minutes apart, the repeats interleave them, so the median ratio is what to compare across a drifting host)."""
+    first = results[0].env_id
+    base = {(r.repeat, r.scenario): r.steps_per_s for r in results if r.env_id == first}
+    out = []
+    for env_id in dict.fromkeys(r.env_id for r in results if r.env_id != first):
+        for scenario in dict.fromkeys(r.scenario for r in results):
+            ratios = [
+                r.steps_per_s / base[(r.repeat, scenario)]
+                for r in results
+                if r.env_id == env_id and r.scenario == scenario and (r.repeat, scenario) in base
+            ]
+            if ratios:
+                each = ", ".join(f"{x:.2f}" for x in ratios)
+                out.append(
+                    f"* {env_id} / {first}, {scenario}: median **{statistics.median(ratios):.2f}** "
+                    f"over {len(ratios)} repeat(s) ({each})."
+                )
+    return out
+
+
 def render_markdown(machine: dict[str, str], results: list[Result], profile: str, args, elapsed: float) -> str:
     lines = [
         "# Environment throughput",
@@ -297,16 +321,16 @@ def render_markdown(machine: dict[str, str], results: list[Result], profile: str
         "|---|---|",
         *[f"| {k} | {v} |" for k, v in machine.items()],
         "",
-        "| env | scenario | RL steps/s | ms / RL step | contact fraction | mean contacts "
+        "| repeat | env | scenario | RL steps/s | ms / RL step | contact fraction | mean contacts "
         "| MuJoCo µs / substep (in env) | mj_step µs (bare loop) | MuJoCo share of RL step "
         "| Python overhead / RL step (ms) | resets |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in results:
         ms = 1e3 * r.wall_s / r.steps
         overhead_ms = 1e3 * (r.instrumented_wall_s - r.mj_s) / r.steps
         lines.append(
-            f"| {r.env_id} | {r.scenario} | {r.steps_per_s:.0f} | {ms:.3f} | {r.contact_fraction:.2f} "
+            f"| {r.repeat + 1} | {r.env_id} | {r.scenario} | {r.steps_per_s:.0f} | {ms:.3f} | {r.contact_fraction:.2f} "
             f"| {r.mean_ncon:.1f} | {r.mj_us:.1f} | {r.bare_mj_us:.1f} | {r.mj_share:.0%} "
             f"| {overhead_ms:.3f} | {r.resets} |"
         )
@@ -322,8 +346,10 @@ def render_markdown(machine: dict[str, str], results: list[Result], profile: str
         "* contact fraction: steps whose observation has the contact flag (obs[14]) set.",
     ]
     for r in results:
-        for note in r.notes:
-            lines.append(f"* {r.env_id} {r.scenario}: {note}.")
+        if r.repeat == 0:
+            for note in r.notes:
+                lines.append(f"* {r.env_id} {r.scenario}: {note}.")
+    lines += relative_rates(results)
     lines += [
         "",
         f"## cProfile: JEDP/Stomach-v0 random, {args.profile_steps} steps, top 10 by cumulative time",
@@ -346,9 +372,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--envs", nargs="+", default=["JEDP/Stomach-v0", "JEDP/Vessel-v0", "JEDP/Stomach-v1"])
     parser.add_argument("--profile-steps", type=int, default=None, help="steps for cProfile (default: --steps)")
     parser.add_argument("--cpu", type=int, default=None, help="pin the process to this CPU (Linux)")
+    parser.add_argument("--repeats", type=int, default=1, help="interleaved repeats of every env's cases")
     args = parser.parse_args(argv)
     if args.steps < 1:
         parser.error("--steps must be >= 1")
+    if args.repeats < 1:
+        parser.error("--repeats must be >= 1")
     args.profile_steps = args.profile_steps or args.steps
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
@@ -358,9 +387,11 @@ def main(argv: list[str] | None = None) -> None:
     for k, v in machine.items():
         print(f"{k:>38}: {v}")
     results: list[Result] = []
-    for env_id in args.envs:
-        for r in bench_env(env_id, args.steps, args.seed):
-            results.append(r)
+    for rep in range(args.repeats):
+        for env_id in args.envs:
+            for r in bench_env(env_id, args.steps, args.seed):
+                r.repeat = rep
+                results.append(r)
             print(
                 f"{r.env_id:>16} {r.scenario:>8}: {r.steps_per_s:7.0f} steps/s, contact {r.contact_fraction:.2f}, "
                 f"mj_step {r.mj_us:.1f} µs (bare {r.bare_mj_us:.1f}) x {r.substeps}, MuJoCo share {r.mj_share:.0%}",
