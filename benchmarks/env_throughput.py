@@ -392,11 +392,12 @@ def main(argv: list[str] | None = None) -> None:
             for r in bench_env(env_id, args.steps, args.seed):
                 r.repeat = rep
                 results.append(r)
-            print(
-                f"{r.env_id:>16} {r.scenario:>8}: {r.steps_per_s:7.0f} steps/s, contact {r.contact_fraction:.2f}, "
-                f"mj_step {r.mj_us:.1f} µs (bare {r.bare_mj_us:.1f}) x {r.substeps}, MuJoCo share {r.mj_share:.0%}",
-                flush=True,
-            )
+                print(
+                    f"{r.env_id:>16} {r.scenario:>8}: {r.steps_per_s:7.0f} steps/s, contact "
+                    f"{r.contact_fraction:.2f}, mj_step {r.mj_us:.1f} µs (bare {r.bare_mj_us:.1f}) x {r.substeps}, "
+                    f"MuJoCo share {r.mj_share:.0%}",
+                    flush=True,
+                )
     profile = profile_stomach_random(args.profile_steps, args.seed)
     print(profile)
     elapsed = time.perf_counter() - t0

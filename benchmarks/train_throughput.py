@@ -175,8 +175,7 @@ def main() -> None:
     configs = list(itertools.product(args.envs, args.methods))
     bound: dict[tuple, list[float]] = {c: [] for c in configs}
     single: dict[tuple, list[float]] = {c: [] for c in configs}
-    pairs = [tuple(p.split(":")) for p in args.pairs] if args.pairs else itertools.product(args.rollouts, args.vec_env)
-    pairs = list(pairs)
+    pairs = [tuple(p.split(":")) for p in args.pairs or []] or list(itertools.product(args.rollouts, args.vec_env))
     for pair in pairs:
         if len(pair) != 2 or pair[0] not in ("lockstep", "async") or pair[1] not in ("thread", "subproc", "dummy"):
             raise SystemExit(f"--pairs takes ROLLOUT:VECENV (lockstep|async : thread|subproc|dummy), got {pair}")

@@ -136,7 +136,7 @@ def test_the_functional_policy_step_equals_the_modules_bit_for_bit():
     assert _mlp_layers(policy) is None
 
 
-def test_the_numpy_policy_step_equals_torchs_up_to_float32_rounding():
+def test_the_numpy_policy_step_equals_torchs_up_to_float32_rounding(monkeypatch):
     """The default batch-1 step (numpy float32) draws the same noise from the env's generator and gives torch's
     action, value and log-prob to float32 rounding, for tanh and ReLU MLPs; ``exact`` selects torch's kernels."""
     import gymnasium as gym
@@ -162,11 +162,8 @@ def test_the_numpy_policy_step_equals_torchs_up_to_float32_rounding():
                 np.testing.assert_allclose(a[0], b[0], rtol=1e-5, atol=1e-6)
                 np.testing.assert_allclose(a[1:], b[1:], rtol=1e-5, atol=1e-5)
                 assert th.equal(gens[0].get_state(), gens[1].get_state())  # the same draws
-    _EnvLoop.exact = True
-    try:
-        assert _EnvLoop(policy, env.observation_space, env.action_space)._numpy is None
-    finally:
-        _EnvLoop.exact = False
+    monkeypatch.setattr(_EnvLoop, "exact", True)
+    assert _EnvLoop(policy, env.observation_space, env.action_space)._numpy is None
 
 
 def test_a_study_pins_its_rollout_and_older_folders_still_resume():
