@@ -1,15 +1,20 @@
-"""What batching JEDP-RL's physical probes into one MuJoCo call could save at most.
+"""Batched physical probes: what one rollout per probing saves in a JEDP-RL step.
 
-A physical-mode JEDP-RL step (``jedp.jacobian.JacobianExploration``, mode ``physical``) runs 7 ``physics.step``
-calls: 5 probes and the return move of ``probe_substeps`` each, with an observation after each, then the action's
-control period. Each call plans its controls in Python, runs one ``mujoco.rollout`` and a closing ``mj_forward``.
-This times, from the same state and with collisions off (as the probes run outside contact):
+A physical-mode JEDP-RL step (``jedp.jacobian.JacobianExploration``, mode ``physical``) runs its 5 probes and the
+return move, each ``probe_substeps`` long with an observation after it, then the action's control period.
+``EndoscopeEnv.probe_sequence`` runs a collision-free probing as **one** ``mujoco.rollout`` call
+(``EndoscopePhysics.step_increments``; the same numbers bit for bit, ``tests/test_probe_batching.py``) instead
+of 6 calls, each with its control planning and closing ``mj_forward``. This times, with the probes'
+collisions off:
 
-- **separate**: the 6 probe-sized calls with an observation after each (what the wrapper does);
-- **one call**: a single ``physics.step`` of the same 6 x ``probe_substeps`` substeps and one observation, the
-  floor an exact batched implementation would approach (it would still need each probe's observation from the
-  rollout's per-substep sensors);
-- **action**: one control period with its observation, for scale.
+- **one by one** (``EndoscopeEnv.batch_probes = False``): the wrapper's probing, 6 calls;
+- **batched**: the same probing, one call;
+- **floor**: a single ``physics.step`` of the same 6 x ``probe_substeps`` substeps and one observation, what no
+  exact version can beat (it reads no probe's observation);
+- **action**: one control period with its observation, for scale;
+
+all from the same state (20 steps of actuation 0.2 after reset), and then whole JEDP-RL steps of the wrapped
+env under uniformly random actions (where probes that start in contact keep collisions on and run one by one).
 
 Run: ``python benchmarks/probe_batching.py`` (one core; timings on this VM swing, compare the ratios).
 """
@@ -28,6 +33,8 @@ import mujoco
 import numpy as np
 
 import jedp  # noqa: F401  (registers the envs)
+from jedp.envs.endoscope_env import EndoscopeEnv
+from jedp.jacobian import JacobianExploration
 
 
 def _timed(fn, env, snapshot, n: int) -> float:
@@ -41,20 +48,28 @@ def _timed(fn, env, snapshot, n: int) -> float:
     return 1e3 * total / n
 
 
-def measure(env_id: str, n: int, repeats: int) -> dict[str, float]:
-    env = gym.make(env_id).unwrapped
-    env.reset(seed=0)
+def _set_batching(on: bool) -> None:
+    EndoscopeEnv.batch_probes = on
+
+
+def measure_probing(env_id: str, n: int, repeats: int) -> dict[str, float]:
+    wrapper = JacobianExploration(gym.make(env_id), probe_contacts=False)
+    env = wrapper.unwrapped
+    obs, _ = wrapper.reset(seed=0)
     for _ in range(20):  # leave the start pose: the tendons loaded, the shaft moving
-        env.step(np.full(5, 0.2, np.float32))
+        obs, *_ = wrapper.step(np.full(5, 0.2, np.float32))
+    obs = obs[: env.layout.dim]
     snapshot, phys, k = env.save_state(), env.physics, env.probe_substeps
 
-    def separate() -> None:
-        with phys.contacts_disabled():
-            for _ in range(6):
-                phys.step(k)
-                env._observe()
+    def one_by_one() -> None:
+        _set_batching(False)
+        wrapper.probe_observation_changes(obs)
 
-    def one_call() -> None:
+    def batched() -> None:
+        _set_batching(True)
+        wrapper.probe_observation_changes(obs)
+
+    def floor() -> None:
         with phys.contacts_disabled():
             phys.step(6 * k)
         env._observe()
@@ -63,56 +78,103 @@ def measure(env_id: str, n: int, repeats: int) -> dict[str, float]:
         phys.step()
         env._observe()
 
-    cases = {"separate": separate, "one call": one_call, "action": action}
+    cases = {"one by one": one_by_one, "batched": batched, "floor": floor, "action": action}
     runs: dict[str, list[float]] = {name: [] for name in cases}
     for _ in range(repeats):  # interleaved, so a drifting host shifts every case alike
         for name, fn in cases.items():
             runs[name].append(_timed(fn, env, snapshot, n))
-    env.close()
+    _set_batching(True)
+    wrapper.close()
     out = {name: statistics.median(v) for name, v in runs.items()}
     out["probe substeps"] = k
     return out
 
 
+def measure_steps(env_id: str, steps: int, repeats: int) -> dict[str, float]:
+    """JEDP-RL steps/s under random actions with batching on and off (interleaved), and the batched share."""
+    rates: dict[bool, list[float]] = {True: [], False: []}
+    batched_share = 0.0
+    for r in range(repeats):
+        for on in (False, True):
+            _set_batching(on)
+            wrapper = JacobianExploration(gym.make(env_id))
+            wrapper.reset(seed=r)
+            wrapper.action_space.seed(r)
+            calls = [0, 0]  # probings, batched ones
+            phys = wrapper.unwrapped.physics
+            original = phys.step_increments
+
+            def counted(*a, _orig=original, _calls=calls):
+                _calls[1] += 1
+                return _orig(*a)
+
+            phys.step_increments = counted
+            t = time.perf_counter()
+            for _ in range(steps):
+                _, _, term, trunc, info = wrapper.step(wrapper.action_space.sample())
+                calls[0] += int(info["probed"])
+                if term or trunc:
+                    wrapper.reset()
+            rates[on].append(steps / (time.perf_counter() - t))
+            if on:
+                batched_share += calls[1] / max(calls[0], 1) / repeats
+            wrapper.close()
+    _set_batching(True)
+    return {
+        "off": statistics.median(rates[False]),
+        "on": statistics.median(rates[True]),
+        "ratio": statistics.median(b / a for a, b in zip(rates[False], rates[True], strict=True)),
+        "share": batched_share,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--envs", nargs="+", default=["JEDP/Stomach-v0", "JEDP/Stomach-v1"])
-    ap.add_argument("--calls", type=int, default=200, help="timed calls per case and repeat")
+    ap.add_argument("--calls", type=int, default=200, help="timed probings per case and repeat")
+    ap.add_argument("--steps", type=int, default=1000, help="JEDP-RL steps per setting and repeat")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--cpu", type=int, default=None, help="pin to this CPU (Linux)")
     ap.add_argument("--out", default="benchmarks/results/probe_batching.md")
     args = ap.parse_args()
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
-    rows = []
+    probing, stepping = [], []
     for env_id in args.envs:
-        r = measure(env_id, args.calls, args.repeats)
-        saved = r["separate"] - r["one call"]
-        step = r["separate"] + r["action"]
-        rows.append(
-            f"| {env_id} | {r['probe substeps']:.0f} | {r['separate']:.2f} | {r['one call']:.2f} | {r['action']:.2f} "
-            f"| {saved:.2f} | {saved / step:.0%} |"
+        r = measure_probing(env_id, args.calls, args.repeats)
+        step_before = r["one by one"] + r["action"]
+        probing.append(
+            f"| {env_id} | {r['probe substeps']:.0f} | {r['one by one']:.2f} | {r['batched']:.2f} | {r['floor']:.2f} "
+            f"| {r['action']:.2f} | {(r['one by one'] - r['batched']) / step_before:.0%} "
+            f"| {(r['one by one'] - r['floor']) / step_before:.0%} |"
         )
-        print(rows[-1], flush=True)
+        print(probing[-1], flush=True)
+        s = measure_steps(env_id, args.steps, args.repeats)
+        stepping.append(f"| {env_id} | {s['share']:.0%} | {s['off']:.0f} | {s['on']:.0f} | {s['ratio']:.2f} |")
+        print(stepping[-1], flush=True)
     lines = [
-        "# Batching JEDP-RL's physical probes: the most it could save",
+        "# Batched physical probes in JEDP-RL",
         "",
         f"Machine: {platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, MuJoCo "
         f"{mujoco.__version__}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; load average at the end "
-        f"{os.getloadavg()[0]:.2f}. Medians of {args.repeats} interleaved repeats of {args.calls} calls each, from "
-        "the same state (20 steps of actuation 0.2 after reset, seed 0), collisions off for the probes.",
-        f"Command: `python benchmarks/probe_batching.py --calls {args.calls} --repeats {args.repeats}"
-        + (f" --cpu {args.cpu}" if args.cpu is not None else "")
-        + "`",
+        f"{os.getloadavg()[0]:.2f}. Medians of {args.repeats} interleaved repeats.",
+        f"Command: `python benchmarks/probe_batching.py --calls {args.calls} --steps {args.steps} --repeats "
+        f"{args.repeats}" + (f" --cpu {args.cpu}" if args.cpu is not None else "") + "`",
         "",
-        "| env | substeps per probe | 6 probe calls + observations [ms] | one call of the same substeps [ms] "
-        "| action period + observation [ms] | saved at most [ms] | of a JEDP-RL step (probes + action) |",
-        "|---|---:|---:|---:|---:|---:|---:|",
-        *rows,
+        f"**One probing** (5 probes and the return move, collisions off), {args.calls} calls from the same state "
+        "(20 steps of actuation 0.2 after reset, seed 0), ms per call:",
         "",
-        "The saving is the per-call Python (control planning, the rollout call) and 5 of the 6 closing",
-        "`mj_forward`s and observations. An exact batched implementation still needs each probe's observation,",
-        "from the rollout's per-substep sensors, so it would save less than this.",
+        "| env | substeps per probe | one by one | batched | floor (one step, one observation) | action period "
+        "| batched saves, of a JEDP-RL step | floor would save |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        *probing,
+        "",
+        f"**Whole JEDP-RL steps** (`JacobianExploration` defaults, uniformly random actions, {args.steps} steps per "
+        "setting and repeat); probings that start in contact keep collisions on and run one by one:",
+        "",
+        "| env | probings batched | steps/s one by one | steps/s batched | batched / one by one |",
+        "|---|---:|---:|---:|---:|",
+        *stepping,
     ]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text("\n".join(lines) + "\n")

@@ -69,9 +69,9 @@ class _GlidingTargetEnv(AnatomyEnv):
         self._anchor = "gliding"  # not None: the env updates the target before every observation
         self._update_target()
 
-    def _update_target(self) -> None:
+    def _update_target(self, end=None) -> None:
         rest = self.target_positions_mm[self.target_index]
-        self._target = rest + self.VELOCITY_MM_S * self.physics.data.time
+        self._target = rest + self.VELOCITY_MM_S * (self.physics.data.time if end is None else end.time)
 
 
 def test_drift_correction_removes_a_pure_drift_from_the_physical_jacobian():

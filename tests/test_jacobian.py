@@ -83,17 +83,26 @@ def _drive_into_contact(env, max_steps: int = 80) -> np.ndarray:
 
 
 def _record_collision_flags(base, monkeypatch) -> list[bool]:
-    """Spy on physics.step: one entry per call, True when collision detection was off."""
+    """Spy on the physics' stepping: one entry per control or probe period (a batched probing is one call
+    of several periods), True when collision detection was off."""
     import mujoco
 
     seen: list[bool] = []
-    original = base.physics.step
+    step, step_increments = base.physics.step, base.physics.step_increments
+
+    def off() -> bool:
+        return bool(base.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT)
 
     def spy(n=None):
-        seen.append(bool(base.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT))
-        return original(n)
+        seen.append(off())
+        return step(n)
+
+    def spy_increments(increments, n):
+        seen.extend([off()] * len(increments))
+        return step_increments(increments, n)
 
     monkeypatch.setattr(base.physics, "step", spy)
+    monkeypatch.setattr(base.physics, "step_increments", spy_increments)
     return seen
 
 
@@ -323,13 +332,24 @@ def test_probes_away_from_the_limits_are_the_nominal_ones(stomach_factory, monke
     env.reset(seed=3)
     base = env.unwrapped
     calls: list[np.ndarray] = []
-    original = base.probe
+    probe, probe_sequence = base.probe, base.probe_sequence
+    in_sequence: list[bool] = []
 
     def spy(delta, contacts=False):
-        calls.append(np.array(delta, copy=True))
-        return original(delta, contacts=contacts)
+        if not in_sequence:  # a sequence probing one by one is already recorded
+            calls.append(np.array(delta, copy=True))
+        return probe(delta, contacts=contacts)
+
+    def spy_sequence(deltas, contacts=False):
+        calls.extend(np.array(d, copy=True) for d in deltas)
+        in_sequence.append(True)
+        try:
+            return probe_sequence(deltas, contacts=contacts)
+        finally:
+            in_sequence.pop()
 
     monkeypatch.setattr(base, "probe", spy)
+    monkeypatch.setattr(base, "probe_sequence", spy_sequence)
     rng = np.random.default_rng(11)
     near = np.array([5.9, 0.0, 0.0, 0.0, 49.8])  # +delta still fits: 5.95 <= 6, 49.925 <= 50
     nominal = [0.05 * np.eye(5)[i] for i in range(5)] + ([-0.05 * np.ones(5)] if mode == "physical" else [])

@@ -15,7 +15,7 @@ from gymnasium import spaces
 from jedp.anatomies import get_anatomy
 from jedp.envs.layout import ACT_DIM, ACTION_LIMIT, OBS_LAYOUT, OBSERVATION_LAYOUTS
 from jedp.envs.targets import resolve_target_list, target_patches
-from jedp.sim import EndoscopePhysics, RobotConfig, SimConfig
+from jedp.sim import EndoscopePhysics, PeriodEnd, RobotConfig, SimConfig
 from jedp.sim.anatomy import Anatomy
 
 OBS_DIM = OBS_LAYOUT.dim
@@ -120,6 +120,8 @@ class EndoscopeEnv(gym.Env):
     _decision_tip_mm: np.ndarray | None = None
     observation_mode: str = "relative"
     _obs_low, _obs_high = _OBS_BOUNDS["relative"]
+    #: ``probe_sequence`` runs collision-free probes as one rollout (False: one by one; the same numbers).
+    batch_probes: bool = True
 
     def __init__(
         self,
@@ -230,8 +232,9 @@ class EndoscopeEnv(gym.Env):
         self._anchor = self._target_anchors[idx]
         self._update_target()
 
-    def _update_target(self) -> None:
-        """The target's current position: its rest position plus its patch's travel (if on the wall)."""
+    def _update_target(self, end: PeriodEnd | None = None) -> None:
+        """The target's current position: its rest position plus its patch's travel (if on the wall), now
+        or at a probe period's ``end`` (``probe_sequence``)."""
         rest = self.target_positions_mm[self.target_index]
         if self._anchor is None:
             if self._target is not rest:
@@ -239,7 +242,7 @@ class EndoscopeEnv(gym.Env):
                 self.physics.model.site_pos[self._target_site] = rest * 1e-3
             return
         adr, axis_mm = self._anchor
-        self._target = rest + axis_mm * self.physics.data.qpos[adr]
+        self._target = rest + axis_mm * (self.physics.data.qpos if end is None else end.qpos)[adr]
         self.physics.model.site_pos[self._target_site] = self._target * 1e-3
 
     @property
@@ -321,6 +324,42 @@ class EndoscopeEnv(gym.Env):
         self._distance = self._distance_to_target()
         return self._observe(), True
 
+    def probe_sequence(self, action_deltas: np.ndarray, *, contacts: bool = False) -> list[tuple[np.ndarray, bool]]:
+        """``probe`` each row of ``action_deltas`` in turn, up to the first unstable one; its (observation,
+        stable) pairs.
+
+        Collision-free probes in an anatomy that does not push on the links run as one ``mujoco.rollout``
+        call (``EndoscopePhysics.step_increments``), the same as probing row by row bit for bit (a test), at
+        less Python and one ``mj_forward`` per sequence. If that call goes unstable, the state before it is
+        restored and the rows are probed one by one, so a failure reads as ``probe``'s own.
+        """
+        deltas = [self._check_action(a, clip=False) * self.action_gains_mm for a in action_deltas]
+        phys = self.physics
+        if not (self.batch_probes and len(deltas) > 1 and not contacts and not phys.anatomy.exerts_link_forces):
+            return self._probe_one_by_one(action_deltas, contacts)
+        snapshot = self.save_state()
+        before = phys.tip_path_mm
+        with phys.contacts_disabled():
+            ends = phys.step_increments(np.array(deltas), self.probe_substeps)
+        if ends is None:
+            self.restore_state(snapshot)
+            return self._probe_one_by_one(action_deltas, contacts)
+        results = []
+        for end in ends:
+            self.probe_path_mm += end.tip_path_mm - before
+            before = end.tip_path_mm
+            results.append((self._observe(end), True))
+        self._distance = self._distance_to_target()
+        return results
+
+    def _probe_one_by_one(self, action_deltas: np.ndarray, contacts: bool) -> list[tuple[np.ndarray, bool]]:
+        results = []
+        for a in action_deltas:
+            results.append(self.probe(a, contacts=contacts))
+            if not results[-1][1]:
+                break
+        return results
+
     def save_state(self):
         """Snapshot of the full physics state (and the episode bookkeeping that depends on it)."""
         tip = None if self._decision_tip_mm is None else self._decision_tip_mm.copy()
@@ -372,11 +411,12 @@ class EndoscopeEnv(gym.Env):
             self._update_target()
         return float(np.linalg.norm(self.physics.tip_pos_mm - self._target))
 
-    def _observe(self) -> np.ndarray:
-        p = self.physics
+    def _observe(self, end: PeriodEnd | None = None) -> np.ndarray:
+        """The observation now, or at a period's ``end`` read by ``EndoscopePhysics.step_increments``."""
+        p = self.physics if end is None else end
         obs = np.empty(self.layout.dim, np.float32)
         if self._anchor is not None:
-            self._update_target()
+            self._update_target(end)
         if self.observation_mode == "absolute":
             obs[0:3] = p.tip_pos_mm
             obs[3:6] = self._target

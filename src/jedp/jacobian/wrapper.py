@@ -8,7 +8,9 @@ and returns ``[o_t, vec(J)]``.
 Modes
 -----
 ``physical`` (default, the paper's method; what a real endoscope can do)
-    The probes are executed on the robot one after another, each lasting the env's ``probe_period_s``.
+    The probes are executed on the robot one after another, each lasting the env's ``probe_period_s``
+    (``EndoscopeEnv.probe_sequence`` runs a collision-free probing as one ``mujoco.rollout`` call: the same
+    numbers as probe by probe, bit for bit).
     Collision detection (``probe_contacts``): the paper skips it during probes, arguing that a small move
     rarely collides. The default ``"auto"`` does exactly that when the robot is free of contact at the
     start of the probes, and keeps collisions on when it already touches the anatomy: switching off a
@@ -372,9 +374,16 @@ class JacobianExploration(
                 if not ok:
                     break
             return d_obs, obs, ok
-        prev = obs.astype(np.float64)
+        # The whole sequence at once (one rollout where it can; it stops at the first unstable probe): the
+        # reference probe if drift-corrected, the probes, and the return move, which subtracts exactly what
+        # was applied (every probe stayed in range), so the command is the policy's again, to rounding.
+        moves = [probes[:, i] for i in range(n)] + [-probes.sum(axis=1)]
         if self.drift_correction:  # the reference probe: commands nothing, observes the ongoing motion
-            o, ok = base.probe(np.zeros(n), contacts=contacts)
+            moves.insert(0, np.zeros(n))
+        results = iter(base.probe_sequence(np.array(moves), contacts=contacts))
+        prev = obs.astype(np.float64)
+        if self.drift_correction:
+            o, ok = next(results)
             if not ok:
                 return d_obs, prev.astype(np.float32), False
             o = self._hold_contact(o, prev)
@@ -382,14 +391,13 @@ class JacobianExploration(
             prev = o
         self.last_drift = drift
         for i in range(n):
-            o, ok = base.probe(probes[:, i], contacts=contacts)
+            o, ok = next(results)
             if not ok:
                 return d_obs, prev.astype(np.float32), False
             o = self._hold_contact(o, prev)
             d_obs[i] = o[self._feat] - prev[self._feat] - drift
             prev = o
-        # Minus exactly what was applied (every probe stayed in range): the policy's command, to rounding.
-        after, ok = base.probe(-probes.sum(axis=1), contacts=contacts)
+        after, ok = next(results)
         return d_obs, after, ok
 
     def _hold_contact(self, o: np.ndarray, ref: np.ndarray) -> np.ndarray:

@@ -4,8 +4,17 @@ Concrete anatomies (stomach, vessel) are one module each in ``jedp.anatomies``.
 """
 
 from jedp.sim.anatomy import Anatomy, GreenZone
-from jedp.sim.physics import EndoscopePhysics, PhysicsState, SimConfig
+from jedp.sim.physics import EndoscopePhysics, PeriodEnd, PhysicsState, SimConfig
 from jedp.sim.robot import RobotConfig
 from jedp.sim.walls import TissueConfig
 
-__all__ = ["Anatomy", "EndoscopePhysics", "GreenZone", "PhysicsState", "RobotConfig", "SimConfig", "TissueConfig"]
+__all__ = [
+    "Anatomy",
+    "EndoscopePhysics",
+    "GreenZone",
+    "PeriodEnd",
+    "PhysicsState",
+    "RobotConfig",
+    "SimConfig",
+    "TissueConfig",
+]

@@ -88,7 +88,59 @@ class PhysicsState:
     warnings: np.ndarray
 
 
-class EndoscopePhysics:
+class _SensorReadings:
+    """The observation's physical readings, from a sensor vector laid out as the model's ``sensordata``."""
+
+    _sens: dict[str, tuple[int, int]]
+
+    def _sensor(self, name: str) -> np.ndarray:
+        raise NotImplementedError
+
+    @property
+    def tip_pos_mm(self) -> np.ndarray:
+        return self._sensor("tip_pos") * 1e3
+
+    @property
+    def tip_vel_mm_s(self) -> np.ndarray:
+        return self._sensor("tip_vel") * 1e3
+
+    @property
+    def contact_force_n(self) -> np.ndarray:
+        """Net contact force exerted on the robot (the sensor reports the robot's force on the rest)."""
+        return -self._sensor("contact")[1:4]
+
+    @property
+    def in_contact(self) -> bool:
+        return self._sensor("contact")[0] > 0
+
+
+class PeriodEnd(_SensorReadings):
+    """What the physics read at the end of one period of :meth:`EndoscopePhysics.step_increments`: its
+    sensors, simulated time, joint positions, commanded actuation and the trajectory length so far."""
+
+    def __init__(
+        self,
+        sens: dict[str, tuple[int, int]],
+        sensordata: np.ndarray,
+        time: float,
+        qpos: np.ndarray,
+        actuation_mm: np.ndarray,
+        tip_path_mm: float,
+    ) -> None:
+        self._sens = sens
+        self.sensordata = sensordata
+        self.time = time
+        self.qpos = qpos
+        self.pulls_mm = actuation_mm[:4]
+        self.insertion_mm = float(actuation_mm[4])
+        self.tip_path_mm = tip_path_mm
+
+    def _sensor(self, name: str) -> np.ndarray:
+        adr, dim = self._sens[name]
+        return self.sensordata[adr : adr + dim]
+
+
+class EndoscopePhysics(_SensorReadings):
     """Robot + anatomy, compiled, with named access to the parts a task uses."""
 
     def __init__(self, robot: RobotConfig, anatomy: Anatomy, sim: SimConfig | None = None) -> None:
@@ -290,8 +342,11 @@ class EndoscopePhysics:
         """Anatomy clock: simulated time plus the episode's phase offset."""
         return self.data.time + self.time_offset_s
 
-    def _plan_controls(self, n: int) -> np.ndarray:
+    def _plan_controls(self, n: int, start: tuple[float, np.ndarray] | None = None) -> np.ndarray:
         """Open-loop controls for the next ``n`` substeps, laid out as ``self._control_spec`` (one row each).
+
+        They start from the current simulated time and ``ctrl``, or from ``start = (time, ctrl)`` where the
+        period follows others planned but not yet run (``step_increments``).
 
         Servo set-points slew (``_plan_slew``), the walls' spring preloads ``k_j d_j(t)`` follow each
         substep's time, and a flow force follows the cardiac cycle at each substep's time along the flow
@@ -302,10 +357,11 @@ class EndoscopePhysics:
         and with envs stepping in threads every release can hand the GIL to another env mid-step.
         """
         m = self.model
-        times = self.time_s + self._substep_offsets(n)
+        time, ctrl0 = (self.data.time, self.data.ctrl) if start is None else start
+        times = (time + self.time_offset_s) + self._substep_offsets(n)
         controls = np.zeros((n, self._ncontrol))
         ctrl = controls[:, : m.nu]
-        ctrl[:] = self.data.ctrl
+        ctrl[:] = ctrl0
         planned = self._plan_slew(n)
         if planned is not None:
             ctrl[:, self._servo_actuators] = planned
@@ -340,9 +396,72 @@ class EndoscopePhysics:
 
         The tip's trajectory length is accumulated at every substep into ``tip_path_mm``.
         """
-        m, d = self.model, self.data
         n = self.sim_cfg.substeps if n_substeps is None else n_substeps
-        controls = self._plan_controls(n)
+        d = self.data
+        tip0 = d.site_xpos[self.tip_site].copy()
+        sensordata = self._run(self._plan_controls(n), n)
+        # Sensors are evaluated before each substep's integration: together with the start and the final
+        # position they sample the tip's path at every substep.
+        tips = np.empty((n + 2, 3))
+        tips[0] = tip0
+        tips[1:-1] = sensordata[:, self._tip_sensor]
+        tips[-1] = d.site_xpos[self.tip_site]
+        self.tip_path_mm += _path_length_mm(tips)
+        return self._check_stable()
+
+    def step_increments(self, increments_mm: np.ndarray, n_substeps: int) -> list[PeriodEnd] | None:
+        """Run ``len(increments_mm)`` periods of ``n_substeps`` MuJoCo steps in one ``mujoco.rollout`` call.
+
+        Period ``i`` commands the actuation reached so far plus ``increments_mm[i]`` (C1..C4, M, mm), as
+        ``set_actuation(pulls_mm + inc[:4], insertion_mm + inc[4])`` then ``step(n_substeps)`` per period would,
+        and the result is the same bit for bit (a test), minus the Python and the closing ``mj_forward``
+        between periods: a period's end is read from the next period's first substep, whose sensors MuJoCo
+        evaluates at that state before integrating it. Position and velocity readings do not depend on the
+        controls; the contact sensor does (through the actuator forces), so the ends' contact readings are
+        those of the periods' end states only with collisions off, where they are zero. Returns each period's
+        end (the last one read after the closing ``mj_forward``), or None if the simulation went unstable
+        somewhere (the state is then wherever it stopped; restore a snapshot to redo the periods one by one).
+        """
+        m, d = self.model, self.data
+        if self._control_spec & mujoco.mjtState.mjSTATE_XFRC_APPLIED:
+            # Flow forces are planned from the links' positions at each period's start, unknown ahead.
+            raise ValueError("step_increments cannot plan an anatomy that pushes on the links (flow); use step")
+        k, n = len(increments_mm), n_substeps
+        controls = np.empty((k * n, self._ncontrol))
+        commands = np.empty((k, 5))  # C1..C4, M
+        time, ctrl = d.time, d.ctrl.copy()
+        dt = m.opt.timestep
+        for i, inc in enumerate(increments_mm):
+            self.set_actuation(self.pulls_mm + inc[:4], self.insertion_mm + inc[4])
+            commands[i] = self.actuation_mm
+            planned = controls[i * n : (i + 1) * n] = self._plan_controls(n, (time, ctrl))
+            ctrl = planned[-1, : m.nu]
+            for _ in range(n):  # MuJoCo's own clock arithmetic, so each period starts at the same time
+                time += dt
+        tip0 = d.site_xpos[self.tip_site].copy()
+        states = np.empty((1, k * n, self._nstate))
+        sensordata = self._run(controls, k * n, states)
+        if not self._check_stable() or not np.isfinite(states).all():
+            return None
+        ends = []
+        path = self.tip_path_mm
+        tips = np.empty((n + 2, 3))
+        start = tip0
+        for i in range(k):
+            tips[0] = start
+            tips[1:-1] = sensordata[i * n : (i + 1) * n, self._tip_sensor]
+            last = i == k - 1
+            end_sens = d.sensordata.copy() if last else sensordata[(i + 1) * n]
+            tips[-1] = start = end_sens[self._tip_sensor]
+            path += _path_length_mm(tips)
+            state = states[0, (i + 1) * n - 1]  # after the period's last substep
+            ends.append(PeriodEnd(self._sens, end_sens, float(state[0]), state[1 : 1 + m.nq], commands[i], path))
+        self.tip_path_mm = path
+        return ends
+
+    def _run(self, controls: np.ndarray, n: int, states: np.ndarray | None = None) -> np.ndarray:
+        """Roll ``n`` substeps out from the current state; return the sensors of each substep (n x nsensor)."""
+        m, d = self.model, self.data
         state0 = np.empty((1, self._nstate))
         if self._state_is_time_qpos_qvel:  # numpy copies of small arrays keep the GIL (mj_getState drops it)
             state0[0, 0] = d.time
@@ -351,9 +470,6 @@ class EndoscopePhysics:
         else:
             mujoco.mj_getState(m, d, state0[0], _FULL)
         sensordata = np.empty((1, n, m.nsensordata))
-        # The tip at every substep boundary: now, before each substep's integration, and at the end.
-        tips = np.empty((n + 2, 3))
-        tips[0] = d.site_xpos[self.tip_site]
         # Clears the warning counters first and stops at the first warning (divergence: MuJoCo auto-resets).
         self._rollout.rollout(
             [m],
@@ -364,17 +480,17 @@ class EndoscopePhysics:
             skip_checks=True,
             nstep=n,
             initial_warmstart=d.qacc_warmstart[None].copy(),
+            state=states,
             sensordata=sensordata,
         )
         # Bring kinematics, contacts and sensors up to the integrated state: observations are current,
         # and a restored snapshot (which recomputes them) continues exactly like an uninterrupted run.
         mujoco.mj_forward(m, d)
-        # Sensors are evaluated before each substep's integration: together with the start and the final
-        # position they sample the tip's path at every substep.
-        tips[1:-1] = sensordata[0, :, self._tip_sensor]
-        tips[-1] = d.site_xpos[self.tip_site]
-        seg = tips[1:] - tips[:-1]
-        self.tip_path_mm += float(np.sqrt((seg * seg).sum(axis=1)).sum()) * 1e3
+        return sensordata[0]
+
+    def _check_stable(self) -> bool:
+        """False (with ``unstable_reason`` set) after a MuJoCo warning or with a non-finite state."""
+        d = self.data
         raised = np.flatnonzero(d.warning.number)
         if raised.size:
             names = ", ".join(mujoco.mjtWarning(int(i)).name for i in raised)
@@ -401,29 +517,18 @@ class EndoscopePhysics:
         adr, dim = self._sens[name]
         return self.data.sensordata[adr : adr + dim]
 
-    @property
-    def tip_pos_mm(self) -> np.ndarray:
-        return self._sensor("tip_pos") * 1e3
-
-    @property
-    def tip_vel_mm_s(self) -> np.ndarray:
-        return self._sensor("tip_vel") * 1e3
-
-    @property
-    def contact_force_n(self) -> np.ndarray:
-        """Net contact force exerted on the robot (the sensor reports the robot's force on the rest)."""
-        return -self._sensor("contact")[1:4]
-
-    @property
-    def in_contact(self) -> bool:
-        return self._sensor("contact")[0] > 0
-
     def link_positions_mm(self) -> np.ndarray:
         return self.data.xpos[self.link_bodies] * 1e3
 
     def wall_positions_m(self) -> np.ndarray:
         """Radial displacement of every wall patch (m, inward positive)."""
         return self.data.qpos[self.wall_qpos].copy()
+
+
+def _path_length_mm(tips: np.ndarray) -> float:
+    """Length (mm) of the polyline through ``tips`` (m, one point per row)."""
+    seg = tips[1:] - tips[:-1]
+    return float(np.sqrt((seg * seg).sum(axis=1)).sum()) * 1e3
 
 
 def _row_chunks(n_rows: int, row_width: int, max_elements: int = 480) -> Iterator[slice]:
