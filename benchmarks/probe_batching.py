@@ -114,7 +114,8 @@ def measure_steps(env_id: str, steps: int, repeats: int) -> dict[str, float]:
                 _, _, term, trunc, info = wrapper.step(wrapper.action_space.sample())
                 calls[0] += int(info["probed"])
                 if term or trunc:
-                    wrapper.reset()
+                    wrapper.reset()  # which probes too
+                    calls[0] += 1
             rates[on].append(steps / (time.perf_counter() - t))
             if on:
                 batched_share += calls[1] / max(calls[0], 1) / repeats
