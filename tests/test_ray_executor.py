@@ -159,6 +159,7 @@ class FakeRay:
             run_dir = None if "controller" in stage.params else "/worker/tmp/run"
             body = {"run_dir": run_dir, "overall": {"SR": 50.0}, "per_branch": None}
             self.finished.add(stage.key)
+            yield ("cost", {"wall_s": 2.0, "cpu_s": 1.0, "cpus": 2})
             yield ("result", json.dumps(body).encode())
             return
         name = partial.name if partial is not None else f"{stage.key}__run"
@@ -179,6 +180,7 @@ class FakeRay:
             "summary.json": json.dumps({"num_timesteps": stage.steps}).encode(),  # PPO ends on a rollout
         }
         self.finished.add(stage.key)
+        yield ("cost", {"wall_s": 2.0, "cpu_s": 3.0, "cpus": 2})
         yield ("result", RunFiles(name, done))
 
 
@@ -235,6 +237,10 @@ def test_driver_runs_the_dag_and_writes_artifacts_like_the_local_executor(tmp_pa
     state = json.loads((out / "state.json").read_text())
     assert set(state["runs"]) == {s.key for s in stages if s.kind != EVALUATE}
     assert set(state["evals"]) == {s.key for s in stages if s.kind == EVALUATE}
+    # What each worker measured is recorded by the driver.
+    assert state["cost"] == {
+        s.key: {"wall_s": 2.0, "cpu_s": 1.0 if s.kind == EVALUATE else 3.0, "cpus": 2} for s in stages
+    }
     for key, run in state["runs"].items():
         run = Path(run)
         assert run.parent == out / "runs" and outputs[key] == str(run)
@@ -402,6 +408,9 @@ def test_ray_study_folder_holds_every_stage(studies):
     state, ref_state = (json.loads((d / "state.json").read_text()) for d in (out, ref))
     assert set(state["runs"]) == {s.key for s in stages if s.kind != EVALUATE} == set(ref_state["runs"])
     assert set(state["evals"]) == {s.key for s in stages if s.kind == EVALUATE} == set(ref_state["evals"])
+    # Every stage's cost came back from its worker (the killed training's from the session that finished it).
+    assert set(state["cost"]) == {s.key for s in stages} == set(ref_state["cost"])
+    assert all(c["cpu_s"] > 0 and c["wall_s"] > 0 for c in state["cost"].values())
     by_key = {s.key: s for s in stages}
     for key, run in state["runs"].items():
         run = Path(run)

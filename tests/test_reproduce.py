@@ -111,6 +111,17 @@ def test_videos_or_a_reason(smoke):
         assert videos and "skipped" in videos[0]
 
 
+def test_every_stage_records_its_cost_and_status_adds_it_up(smoke):
+    from jedp.study.status import status_markdown
+
+    out, _ = smoke
+    state = json.loads((out / "state.json").read_text())
+    assert set(state["cost"]) == set(state["runs"]) | set(state["evals"])
+    for key, cost in state["cost"].items():
+        assert cost["cpu_s"] > 0 and cost["wall_s"] > 0 and cost["cpus"] >= 1, key
+    assert "core-min**" in status_markdown(out).split("## cost")[1]
+
+
 def test_rerun_reuses_finished_work(smoke):
     out, first = smoke
     state = json.loads((out / "state.json").read_text())

@@ -89,3 +89,19 @@ def test_a_config_comes_back_from_the_settings_a_folder_pins():
         assert StudyConfig.from_settings(config.settings()) == config
     # An older folder pinned budget and seeds only: the rest are the defaults.
     assert StudyConfig.from_settings({"budget": "smoke", "seeds": 2}) == StudyConfig("smoke", 2)
+
+
+def test_the_cost_section_adds_up_the_cpu_work_and_its_floor(tmp_path):
+    out, _ = _study(tmp_path)
+    assert "## cost" not in status_markdown(out)  # nothing measured yet
+    state = read_state(out)
+    state["cost"] = {
+        "stomach_ppo_s0": {"wall_s": 300.0, "cpu_s": 540.0, "cpus": 2},
+        "table1_ppo_s0": {"wall_s": 120.0, "cpu_s": 60.0, "cpus": 2},
+    }
+    (out / "state.json").write_text(json.dumps(state))
+    text = status_markdown(out).split("## cost")[1]
+    rows = {line.split("|")[1].strip(): line for line in text.splitlines() if line.startswith("| ")}
+    assert set(rows) == {"stage", "stomach_ppo_s0", "table1_ppo_s0"}
+    assert "| 5.0 | 9.0 | 1.80 |" in rows["stomach_ppo_s0"] and "| 2.0 | 1.0 | 0.50 |" in rows["table1_ppo_s0"]
+    assert "**10.0 core-min**; on 2 CPU(s) no schedule runs them in under 5.0 min" in text

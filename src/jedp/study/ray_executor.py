@@ -14,8 +14,9 @@ Artifacts travel by value, never through a shared path:
 - a stage that needs a run folder (an evaluation, a fine-tune) gets that folder's files (``RunFiles``,
   without checkpoints and TensorBoard logs) from the driver through the object store;
 - the task streams back ``("steps", n)`` for the driver's progress bar, a ``("run", RunFiles)`` snapshot of
-  its run folder whenever a new checkpoint appears, and finally ``("result", ...)``: the finished run
-  folder's files or the evaluation's JSON;
+  its run folder whenever a new checkpoint appears, ``("cost", ...)``: the stage's wall and CPU seconds
+  measured on the worker (``jedp.study.cost``), and finally ``("result", ...)``: the finished run folder's
+  files or the evaluation's JSON;
 - the driver writes them under ``DIR/runs`` and ``DIR/evals`` exactly as the local executor lays them out
   (``config.yaml``'s ``out``/``finetune_from`` and an evaluation's ``run_dir`` point into ``DIR``, not at
   the worker's temporary folder) and records them in ``state.json`` as they arrive.
@@ -57,7 +58,8 @@ FLUSH_S = 1.0
 """Seconds between a task's progress messages (each also checks for a new checkpoint to send back)."""
 
 Message = tuple[str, Any]
-"""What a task yields: ``("steps", int)``, ``("run", RunFiles)`` or ``("result", RunFiles | bytes)``."""
+"""What a task yields: ``("steps", int)``, ``("run", RunFiles)``, ``("cost", dict)`` or
+``("result", RunFiles | bytes)``."""
 
 
 def import_ray() -> Any:
@@ -197,6 +199,9 @@ def _run_in_worker(
         progress = _TaskProgress(study, stage.key, emit, argv)
         output = StageRunner(study, progress)(stage, kwargs)
         progress.flush(snapshot=False)
+        cost = study.state["cost"].get(stage.key)  # measured here, where the stage ran (none if reused)
+        if cost is not None:
+            emit(("cost", cost))
         if stage.kind == EVALUATE:
             emit(("result", Path(output["json_path"]).read_bytes()))
         else:
@@ -397,6 +402,8 @@ class _Driver:
             self._count(task.stage.key, task.steps)
         elif kind == "run":
             self.write_run(task.stage, payload)
+        elif kind == "cost":
+            self.runner.record_cost(task.stage.key, payload)
         elif kind == "result":
             del self.running[gen]
             self.finish(task.stage, payload)

@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Protocol
 
+from jedp.study.cost import StageCost, measured
 from jedp.study.stages import EVALUATE, Stage
 from jedp.study.state import Study
 
@@ -39,9 +40,10 @@ class StageRunner:
         done = self.finished(stage)
         if done is not None:
             return done
-        if stage.kind == EVALUATE:
-            return self.evaluate(stage.key, kwargs)
-        return self.train(stage.key, kwargs)
+        with measured() as cost:
+            output = self.evaluate(stage.key, kwargs) if stage.kind == EVALUATE else self.train(stage.key, kwargs)
+        self.record_cost(stage.key, cost)
+        return output
 
     # ------------------------------------------------------------------------------------------ book-keeping
     def run_folder(self, key: str) -> Path | None:
@@ -72,6 +74,11 @@ class StageRunner:
     def record_eval(self, key: str, path: str | Path) -> None:
         """Note ``path`` as evaluation ``key``'s finished JSON."""
         self.study.state["evals"][key] = str(path)
+        self.study.save()
+
+    def record_cost(self, key: str, cost: StageCost | Mapping[str, Any]) -> None:
+        """Note what stage ``key`` cost (``jedp.study.cost``) in the session that finished it."""
+        self.study.state["cost"][key] = cost.as_dict() if isinstance(cost, StageCost) else dict(cost)
         self.study.save()
 
     def eval_path(self, key: str) -> Path:

@@ -17,8 +17,9 @@ class Study:
     """Book-keeping of one report folder: what is done, where it is.
 
     ``state["runs"]`` maps training stage keys to run folders (recorded as soon as a folder exists, so a
-    killed training resumes), ``state["evals"]`` maps evaluation keys to their JSON files, and
-    ``state["timing"]`` holds every session's wall time.
+    killed training resumes), ``state["evals"]`` maps evaluation keys to their JSON files,
+    ``state["timing"]`` holds every session's wall time and ``state["cost"]`` each finished stage's wall and CPU
+    seconds (``jedp.study.cost``).
     """
 
     def __init__(self, out: Path, settings: dict[str, Any]) -> None:
@@ -42,6 +43,7 @@ class Study:
         self.state.setdefault("runs", {})
         self.state.setdefault("evals", {})
         self.state.setdefault("timing", {})
+        self.state.setdefault("cost", {})
         self.save()
 
     def wall_s_total(self) -> float:

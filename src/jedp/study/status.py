@@ -149,4 +149,37 @@ def status_markdown(out: str | Path, config: StudyConfig | None = None, rows: Se
         for name in rows:
             cells = [by_cell.get((seed, name, kind, cond)) for _, kind, cond in COLUMNS]
             lines.append(f"| {name} | " + " | ".join(c.cell() if c else "–" for c in cells) + " |")
+    lines += cost_lines([s.stage for s in states], state.get("cost", {}))
     return "\n".join(lines) + "\n"
+
+
+def cost_lines(stages: Sequence[Stage], costs: dict[str, dict[str, Any]]) -> list[str]:
+    """The cost section: a row per stage with a recorded cost (``jedp.study.cost``), then the CPU work in all
+    and the least time any schedule needs for it on the CPUs it ran on. Empty when no stage has a cost."""
+    measured = [(s, costs[s.key]) for s in stages if s.key in costs]
+    if not measured:
+        return []
+    lines = [
+        "",
+        "## cost",
+        "",
+        "Per stage, in the session that finished it: wall time, CPU time (its process and its env worker",
+        "processes) and CPU per env step. Stages that share the cores take longer; their CPU time does not.",
+        "",
+        "| stage | steps | wall [min] | CPU [core-min] | CPU / wall | CPU per step [ms] |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for stage, c in measured:
+        wall, cpu = float(c["wall_s"]), float(c["cpu_s"])
+        lines.append(
+            f"| {stage.key} | {stage.steps:,} | {wall / 60:.1f} | {cpu / 60:.1f} | {cpu / max(wall, 1e-9):.2f} | "
+            f"{1e3 * cpu / max(stage.steps, 1):.1f} |"
+        )
+    work = sum(float(c["cpu_s"]) for _, c in measured) / 60
+    cpus = max(int(c.get("cpus") or 1) for _, c in measured)
+    lines += [
+        "",
+        f"CPU work of these {len(measured)} stages: **{work:.1f} core-min**; on {cpus} CPU(s) no schedule runs "
+        f"them in under {work / cpus:.1f} min.",
+    ]
+    return lines
