@@ -38,3 +38,40 @@ def test_a_failing_block_is_still_measured():
     except KeyError:
         pass
     assert cost.cpu_s >= 0.09 and cost.wall_s >= 0.09
+
+
+GRANDCHILD = """
+import multiprocessing as mp, sys, time
+
+def spin():
+    end = time.process_time() + 2.5
+    while time.process_time() < end:
+        pass
+
+if __name__ == "__main__":
+    # A fork server outlives its children, as SB3's SubprocVecEnv workers' does: no rusage counts them.
+    mp.set_start_method("forkserver")
+    sys.stdin.readline()  # the test measures from here
+    p = mp.Process(target=spin)
+    p.start()
+    p.join()
+    print("joined", flush=True)
+    sys.stdin.read()  # stay alive (and keep the fork server) until the test has measured
+"""
+
+
+def test_workers_under_a_fork_server_are_counted_while_their_parent_runs(tmp_path):
+    script = tmp_path / "fork_server_worker.py"  # a file: the fork server imports the worker's function from it
+    script.write_text(GRANDCHILD)
+    proc = subprocess.Popen([sys.executable, str(script)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        with measured() as cost:
+            proc.stdin.write("go\n")
+            proc.stdin.flush()
+            assert proc.stdout.readline().strip() == "joined"
+            time.sleep(1.2)  # a sample after the worker ended keeps its last reading
+    finally:
+        proc.communicate("", timeout=60)
+    # The worker's 2.5 s under the fork server, which still runs, less at most a sampling period (1 s) lost at its
+    # end; the child itself is not counted (it runs, nobody reaped it).
+    assert 1.4 <= cost.cpu_s <= 3.0, cost
