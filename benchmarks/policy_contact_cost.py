@@ -7,7 +7,8 @@ wrappers; ``--env`` for another anatomy) with the run's deterministic policy, on
 - ms per RL step, the share of steps in contact, and the mean contacts, constraint rows and solver iterations
   at the end of each step;
 - from ``--states`` states sampled along that run, ``--substeps`` bare ``mj_step`` calls each, with MuJoCo's
-  stage timers (µs per step), and the same with contacts off, for scale.
+  stage timers (µs per step): as built, with the PGS or the CG solver instead of the env's own (what a solver
+  change would save there), and with contacts off, for scale.
 
 Run: ``python benchmarks/policy_contact_cost.py RUN_DIR [RUN_DIR ...]`` (e.g. the quick study's run folders under
 ``reports/.../runs``). Timings on this VM swing by ±30 %: compare rows measured in one run.
@@ -69,13 +70,23 @@ def run_policy(run_dir: Path, env_id: str | None, steps: int, n_states: int, see
     return figures, env, states
 
 
-def time_substeps(env, states, substeps: int, contacts: bool) -> dict[str, float]:
-    """µs per bare ``mj_step`` (and per stage) from each saved state, MuJoCo's timers."""
+#: variant -> ``model.opt`` fields it sets for the stage timers (the env itself always runs as built).
+VARIANTS: dict[str, dict[str, int]] = {
+    "as built": {},
+    "PGS solver": {"solver": int(mujoco.mjtSolver.mjSOL_PGS)},
+    "CG solver": {"solver": int(mujoco.mjtSolver.mjSOL_CG)},
+    "contacts off": {"disableflags": int(mujoco.mjtDisableBit.mjDSBL_CONTACT)},
+}
+
+
+def time_substeps(env, states, substeps: int, variant: str) -> dict[str, float]:
+    """µs per bare ``mj_step`` (and per stage) from each saved state in ``variant``, MuJoCo's timers."""
     base = env.unwrapped
     m, d = base.physics.model, base.physics.data
-    old = m.opt.disableflags
-    if not contacts:
-        m.opt.disableflags = old | mujoco.mjtDisableBit.mjDSBL_CONTACT
+    changes = VARIANTS[variant]
+    old = {k: getattr(m.opt, k) for k in changes}
+    for k, v in changes.items():
+        setattr(m.opt, k, (old[k] | v) if k == "disableflags" else v)
     d.timer.duration[:] = 0
     d.timer.number[:] = 0
     try:
@@ -84,7 +95,8 @@ def time_substeps(env, states, substeps: int, contacts: bool) -> dict[str, float
             for _ in range(substeps):
                 mujoco.mj_step(m, d)
     finally:
-        m.opt.disableflags = old
+        for k, v in old.items():
+            setattr(m.opt, k, v)
 
     def per_step(timer) -> float:
         i = int(timer)
@@ -113,10 +125,8 @@ def main(argv: list[str] | None = None) -> None:
         figures, env, states = run_policy(run, args.env, args.steps, args.states, args.seed)
         label = f"{cfg.method} ({run.name}) in {args.env or cfg.env_id}"
         rows.append((label, figures))
-        for contacts in (True, False):
-            stage_rows.append(
-                (label, "as built" if contacts else "contacts off", time_substeps(env, states, args.substeps, contacts))
-            )
+        for variant in VARIANTS:
+            stage_rows.append((label, variant, time_substeps(env, states, args.substeps, variant)))
     lines = [
         "# What trained policies' steps cost in MuJoCo",
         "",
