@@ -25,16 +25,7 @@ import mujoco
 
 from jedp.evaluate.evaluate import TrainedPolicy, make_eval_env
 from jedp.runs import folder
-
-#: (column, timer) of the stage table; "other" is the rest of a step.
-STAGES = (
-    ("kinematics", mujoco.mjtTimer.mjTIMER_POS_KINEMATICS),
-    ("broadphase", mujoco.mjtTimer.mjTIMER_COL_BROAD),
-    ("narrowphase", mujoco.mjtTimer.mjTIMER_COL_NARROW),
-    ("make constraints", mujoco.mjtTimer.mjTIMER_POS_MAKE),
-    ("velocity", mujoco.mjtTimer.mjTIMER_VELOCITY),
-    ("constraint solver", mujoco.mjtTimer.mjTIMER_CONSTRAINT),
-)
+from substep_profile import STAGES  # the same stage columns as the substep profile (benchmarks/ is on the path)
 
 
 def run_policy(run_dir: Path, env_id: str | None, steps: int, n_states: int, seed: int):
