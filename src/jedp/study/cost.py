@@ -60,8 +60,6 @@ class GrandchildSampler:
         self._last: dict[int, tuple[int, float]] = {}  # pid -> (our child above it, CPU seconds)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._baseline = True  # the first sample: what already runs counts only from here on
-        self._counted: float | None = None
         self.enabled = Path("/proc/self/stat").exists()
 
     def _processes(self) -> dict[int, tuple[int, float]]:
@@ -87,14 +85,14 @@ class GrandchildSampler:
             while ancestor in procs and ancestor not in children and seen < 64:
                 ancestor, seen = procs[ancestor][0], seen + 1
             if ancestor in children and ppid != self._pid:
-                self._first.setdefault(pid, cpu if self._baseline else 0.0)
+                # The first sample (before the thread starts) sets the baseline of what already runs.
+                self._first.setdefault(pid, cpu if self._thread is None else 0.0)
                 self._last[pid] = (ancestor, cpu)
         return children
 
-    def __enter__(self) -> GrandchildSampler:
+    def start(self) -> GrandchildSampler:
         if self.enabled:
             self.sample()
-            self._baseline = False
             self._thread = threading.Thread(target=self._loop, name="jedp-cpu-sampler", daemon=True)
             self._thread.start()
         return self
@@ -103,21 +101,14 @@ class GrandchildSampler:
         while not self._stop.wait(self.period_s):
             self.sample()
 
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
-
     def stop(self) -> float:
-        """Stop sampling (once; later calls repeat the result); the CPU seconds counted (0 when off)."""
-        if self._counted is None:
-            self._counted = 0.0
-            if self._thread is not None:
-                self._stop.set()
-                self._thread.join()
-                running = self.sample()
-                self._counted = sum(
-                    cpu - self._first[pid] for pid, (child, cpu) in self._last.items() if child in running
-                )
-        return self._counted
+        """Stop sampling; the CPU seconds counted (0 when off)."""
+        if self._thread is None:
+            return 0.0
+        self._stop.set()
+        self._thread.join()
+        running = self.sample()
+        return sum(cpu - self._first[pid] for pid, (child, cpu) in self._last.items() if child in running)
 
 
 @contextmanager
@@ -125,10 +116,9 @@ def measured() -> Iterator[StageCost]:
     """Measure the block; the ``StageCost`` it yields is filled in when the block ends (also on an error)."""
     cost = StageCost(cpus=os.cpu_count() or 1)
     wall0, cpu0 = time.perf_counter(), cpu_seconds()
-    sampler = GrandchildSampler()
+    sampler = GrandchildSampler().start()
     try:
-        with sampler:
-            yield cost
+        yield cost
     finally:
         below = sampler.stop()
         cost.wall_s = round(time.perf_counter() - wall0, 2)
