@@ -6,7 +6,7 @@ Rows, each evaluated on the study's 10,000-step targetlist_B sequence (the budge
   so one evaluation per condition and sequence, on ``--controller-seeds`` of the learners' sequences (default
   1: seed 0's), through the study's own controller stages (as ``jedp reproduce --methods ... CONTROLLER``);
 * the learners (PPO-RL, JEDP-RL, ``recurrent-ppo``, ``framestack-ppo``, ``jedp-adaptive``) with ``--seeds``
-  training seeds each (95 % CIs over seeds: ``jedp.report.stats.cell``);
+  training seeds each (95 % intervals over seeds with the per-seed values: ``jedp.report.stats.cell``);
 * the other JEDP ablations with one seed: the registered ``jedp-drift``, ``ppo-absolute``, ``jedp-absolute``,
   and JEDP-RL with oracle snapshot probes and with the tip rows of J only (``jedp train --jacobian-mode
   snapshot`` / ``--features tip``, which are settings rather than methods).
@@ -159,7 +159,7 @@ def label(name: str) -> str:
 
 
 def render(rows: dict[str, list[list[dict]]], header: str) -> str:
-    """One table per condition: a row per decision-maker, mean [95 % CI] over its seeds."""
+    """One table per condition: a row per decision-maker, mean [95 % interval] (per-seed values) over its seeds."""
     out = [header]
     for i, cond in enumerate(CONDITIONS):
         out += ["", f"## {cond.key}: {cond.title}", ""]
@@ -276,8 +276,9 @@ def main(argv: list[str] | None = None) -> int:
                     f"Budget `{args.budget}`: {b.train_steps} training steps per learner, {b.eval_steps}-step",
                     f"evaluations on targetlist_B (seed {EVAL_SEED_OFFSET} + training seed), {args.n_envs} envs per",
                     "training.",
-                    f"Learners: {args.seeds} seed{'s' if args.seeds > 1 else ''} each, mean [95 % bootstrap CI",
-                    f"over seeds]; ablations: 1 seed; controllers: deterministic, {args.controller_seeds}",
+                    f"Learners: {args.seeds} seed{'s' if args.seeds > 1 else ''} each, mean [95 % interval over",
+                    "seeds (jedp.report.stats.interval: Student-t below 10 seeds)] (the per-seed values); ablations:",
+                    f"1 seed; controllers: deterministic, {args.controller_seeds}",
                     f"sequence{'s' if args.controller_seeds > 1 else ''} (seed 0's first). SR: success (tip",
                     "within 3 mm); AE: final error of every episode; NS and TL over successful episodes. TL per",
                     "decision: the tip path sampled once per RL decision (as the paper's values fit); TL: summed",

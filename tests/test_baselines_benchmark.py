@@ -41,7 +41,8 @@ def test_baselines_table_from_one_run_of_every_group(tmp_path):
     assert len(state["evals"]) == 3 * 4 + 2 * 4  # three trained rows, and the controller on two sequences
     assert json.loads((study / "evals" / "table1_random_s0.json").read_text()) == legacy
     t1 = table[: table.index("| decision-maker |", table.index("| decision-maker |") + 1)]
-    assert "| controller `random` | 2 | 21.0 [0.0, 42.0] |" in t1  # (42 + 0) / 2: seed 1's sequence ran
+    # (42 + 0) / 2: seed 1's sequence ran; the t-interval over two sequences is wide, and both values show.
+    assert "| controller `random` | 2 | 21.0 [-245.8, 287.8] (42.0 / 0.0) |" in t1
     # A second call trains nothing and evaluates nothing: the same table from the folder's finished stages.
     mtimes = {p: p.stat().st_mtime_ns for p in study.rglob("*.json") if p.name != "state.json"}
     second = _run(*args)

@@ -13,7 +13,9 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
+import numpy as np
 import pytest
+from scipy import stats as sps
 
 from jedp.report import claims as cl
 from jedp.report import html_page, stats
@@ -21,7 +23,7 @@ from jedp.report import markdown as mdown
 from jedp.report import paper as pt
 from jedp.report import study_figures as figs
 from jedp.report.paper import paper_values
-from jedp.report.study_data import StudyData, table1
+from jedp.report.study_data import StudyData
 from jedp.runs import EPISODE_FIELDS
 from jedp.study import TABLE1, TABLE2, TRAIN_ENV, TRANSFER_ENV
 
@@ -73,9 +75,8 @@ def _study_data(tmp_path: Path, methods=METHODS) -> StudyData:
         seeds=[seed],
         runs={m: [runs[m]] for m in methods},
         vessel_runs={m: [runs[f"vessel_{m}"]] for m in methods},
-        conv={m: [None] for m in methods},
+        learning={m: [None] for m in methods},
         ns_after={m: [NAN] for m in methods},
-        ratio=[NAN] if set(METHODS) <= set(methods) else [],
         best_len={m: [100.0] for m in methods},
         zero_shot={m: [0.0] for m in methods},
         finetuned={m: [0.0] for m in methods},
@@ -191,7 +192,7 @@ def test_full_report_html_keeps_table_rows_whole(tmp_path, data, info):
     rows = re.findall(r"<tr>(.*?)</tr>", page, flags=re.S)
     balance = [r for r in rows if "more balanced across branches" in r]
     assert len(balance) == 1
-    assert balance[0].count("<td>") == 5
+    assert balance[0].count("<td>") == 6
     assert "(|SR_up - SR_low| smaller)" in balance[0]
     assert '<a href="video_stomach_ppo.gif">' in page
     assert "**" not in page
@@ -209,7 +210,7 @@ def test_success_rate_axis_starts_at_zero(data):
 
 def test_fig3a_success_panel_starts_at_zero(data):
     fig = figs.fig3a(data)
-    lo, hi = fig.axes[1].get_ylim()
+    lo, hi = fig.axes[0].get_ylim()
     plt.close(fig)
     assert lo >= 0 and hi >= 1
 
@@ -247,26 +248,31 @@ def test_table1_sr_tie_is_not_supported(data):
     """0 % vs 0 % SR in Table I used to read "supported" (the call site added 1e-9 to every difference)."""
     claims = {c.claim: c.verdict for c in cl.claims(data, paper_values())}
     v = claims["Table I: JEDP-RL SR >= PPO-RL SR on unseen targets"]
-    assert v == "inconclusive (n < 5: n = 1, tie)"
+    assert v == "exploratory (tie: every difference 0)"
+    assert claims[cl.TABLE2_POOLED] == claims[cl.FINETUNED] == "inconclusive (tie: every difference 0)"
     # Every number in this fake study is tied or missing, so no claim may read as supported.
     assert all(not v.startswith("supported") for v in claims.values())
 
 
-def test_one_seed_report_is_inconclusive_everywhere(tmp_path, data, info):
-    """With one seed the report says so in every verdict and states the rule it follows."""
+def test_one_seed_report_names_its_primary_claims_and_what_one_seed_can_show(tmp_path, data, info):
+    """With one seed: the primary claims come first and are marked, the untested convergence claim says why,
+    and the report says that no primary claim can reach significance and how many seeds it would take."""
     paper = paper_values()
     claims = cl.claims(data, paper)
+    assert [c.claim for c in claims if c.primary] == list(cl.PRIMARY)
+    assert [c.primary for c in claims] == sorted((c.primary for c in claims), reverse=True)
+    verdicts = {c.claim: c.verdict for c in claims}
+    assert verdicts[cl.CONVERGENCE] == "not tested (runs not at plateau)"
+    assert verdicts[cl.NAVIGATION] == "no data"  # no successful episode in this fake study
+    assert all(c.verdict.startswith(("exploratory", "no data")) for c in claims if not c.primary)
     md = "\n".join(mdown.markdown(tmp_path, data, paper, claims, [], info))
-    # No run converged in this fake study: those claims have no data; every other one is inconclusive.
-    assert {c.verdict for c in claims if not c.verdict.startswith("inconclusive (n < 5: n = 1")} == {"no data"}
-    assert stats.rule_text() in md
-    assert "supported** only when the 95 % CI of the per-seed difference" in md
-    assert "fewer than 5 seeds every verdict is **inconclusive (n < 5)**" in md
-    assert "not supported" not in md
+    assert stats.rule_text(len(cl.PRIMARY), 1) in md
+    assert "no primary claim can be supported with 1 seed; 7 seeds are the fewest that can" in md
+    assert "Holm" in md and "not supported" not in md
 
 
-PPO_HITS = [[1, 2, 0, 3], [0, 2, 1, 3], [1, 1, 0, 2], [2, 2, 0, 3], [1, 3, 0, 3]]
-JEDP_HITS = [[3, 4, 2, 4], [4, 3, 2, 4], [3, 4, 3, 4], [2, 4, 2, 4], [3, 3, 2, 4]]
+PPO_HITS = [[1, 2, 0, 3], [0, 2, 1, 3], [1, 1, 0, 2], [2, 2, 0, 3], [1, 3, 0, 3], [1, 2, 1, 2], [0, 1, 1, 3]]
+JEDP_HITS = [[3, 4, 2, 4], [4, 3, 2, 4], [3, 4, 3, 4], [2, 4, 2, 4], [3, 3, 2, 4], [3, 4, 3, 3], [4, 4, 1, 4]]
 
 
 def _ci_of(text: str) -> tuple[float, float]:
@@ -274,27 +280,32 @@ def _ci_of(text: str) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-def test_five_seeds_give_real_verdicts(tmp_path):
-    """JEDP-RL hits more targets than PPO-RL on every seed: with 5 seeds that is support, stratified by target."""
-    data = _seeded_study(tmp_path, METHODS, 5, {"ppo": PPO_HITS, "jedp": JEDP_HITS})
+def test_seven_agreeing_seeds_support_the_primary_claims_and_five_cannot(tmp_path):
+    """JEDP-RL hits more targets than PPO-RL on every seed. With 5 seeds the primary claims stay inconclusive
+    (Holm: 4 x 1/32 = 0.125) while the exploratory rows get p = 1/32; with 7 they are supported (4 x 1/128)."""
+    data = _seeded_study(tmp_path, METHODS, 5, {"ppo": PPO_HITS[:5], "jedp": JEDP_HITS[:5]})
     claims = {c.claim: c for c in cl.claims(data, paper_values())}
     sr = claims["Table I: JEDP-RL SR >= PPO-RL SR on unseen targets"]
-    assert sr.verdict == "supported"
-    assert claims["Table I: JEDP-RL has lower average error"].verdict == "supported"
-    assert claims["Table II robot_E_10000: JEDP-RL SR > PPO-RL SR"].verdict == "supported"
+    assert sr.verdict == "exploratory (p = 0.0312 for, 1 against)" and not sr.primary
+    assert sr.tested.startswith("JEDP - PPO: 42.5 [")  # per seed (13 - 6, 13 - 6, 14 - 4, 12 - 7, 12 - 7) / 16
     lo, hi = _ci_of(sr.tested)
-    assert sr.tested.startswith("JEDP - PPO: 42.5 [")  # (64 - 30 hits) / 80 episodes
-    assert 0 < lo < 42.5 < hi
-    assert data.scores(table1, "jedp", "SR").stratified and data.stratified
+    d = [43.75, 43.75, 62.5, 31.25, 31.25]
+    assert (lo, hi) == pytest.approx(
+        tuple(round(x, 1) for x in sps.t.interval(0.95, 4, loc=np.mean(d), scale=sps.sem(d))), abs=0.051
+    )
+    assert sr.tested.endswith("(43.8 / 43.8 / 62.5 / 31.2 / 31.2)")
+    assert claims[cl.TABLE2_POOLED].verdict == "inconclusive (Holm p = 0.125 for, 1 against)"
+    assert claims[cl.FINETUNED].verdict == "inconclusive (Holm p = 0.125 for, 1 against)"
+    seven = _seeded_study(tmp_path / "seven", METHODS, 7, {"ppo": PPO_HITS, "jedp": JEDP_HITS})
+    v = {c.claim: c.verdict for c in cl.claims(seven, paper_values())}
+    assert v[cl.TABLE2_POOLED] == v[cl.FINETUNED] == "supported (Holm p = 0.0312)"
+    # Every fake run succeeds in every episode: all at plateau from the first, tested, and tied.
+    assert v[cl.CONVERGENCE] == "inconclusive (tie: every difference 0)"
     # PPO-RL better: the same claims are contradicted.
-    flipped = _seeded_study(tmp_path / "flip", METHODS, 5, {"jedp": PPO_HITS, "ppo": JEDP_HITS})
+    flipped = _seeded_study(tmp_path / "flip", METHODS, 7, {"jedp": PPO_HITS, "ppo": JEDP_HITS})
     v = {c.claim: c.verdict for c in cl.claims(flipped, paper_values())}
-    assert v["Table I: JEDP-RL SR >= PPO-RL SR on unseen targets"] == "contradicted"
-    assert v["Table I: JEDP-RL has lower average error"] == "contradicted"
-    # Four seeds of the same numbers: inconclusive, whatever they say.
-    four = _seeded_study(tmp_path / "four", METHODS, 4, {"ppo": PPO_HITS, "jedp": JEDP_HITS})
-    v = {c.claim: c.verdict for c in cl.claims(four, paper_values())}
-    assert v["Table I: JEDP-RL SR >= PPO-RL SR on unseen targets"] == "inconclusive (n < 5: n = 4)"
+    assert v[cl.TABLE2_POOLED] == v[cl.FINETUNED] == "contradicted (Holm p = 0.0312)"
+    assert v["Table I: JEDP-RL SR >= PPO-RL SR on unseen targets"] == "exploratory (p = 1 for, 0.00781 against)"
 
 
 # ---------------------------------------------------------------------------------------------- paper values
@@ -336,10 +347,10 @@ def test_claims_and_markdown_follow_the_paper_values(tmp_path, data, info):
     paper["ns_after_convergence"]["ppo"] = 52.0
     claims = {c.claim: c.paper for c in cl.claims(data, paper)}
     assert claims["Vessel fine-tuned: JEDP-RL SR > PPO-RL SR"] == "77 vs 50 %"
-    assert claims["JEDP-RL converges faster than PPO-RL"].startswith("9.9x")
-    assert claims["JEDP-RL needs fewer navigation steps after convergence"] == "26 vs 52 (-100 %)"
+    assert claims[cl.CONVERGENCE].startswith("9.9x")
+    assert claims[cl.NAVIGATION] == "26 vs 52 (-100 %)"
     md = "\n".join(mdown.markdown(tmp_path, data, paper, list(cl.claims(data, paper)), [], info))
-    assert "fine-tuned SR 77 % vs 50 %" in md and "= 9.9)" in md and "(paper 52 / 26)" in md
+    assert "fine-tuned SR 77 % vs 50 %" in md and "= 9.9)" in md and "(paper 52 / 26;" in md
 
 
 # ---------------------------------------------------------------------------------------------- methods
@@ -350,7 +361,7 @@ def test_report_renders_whatever_methods_ran(tmp_path, info):
     assert cl.claims(data, paper) == []
     md = mdown.markdown(tmp_path, data, paper, [], [], info)
     rows = [line for line in md if line.startswith("| JEDP-RL |")]
-    assert len(rows) == 1 + 1 + len(TABLE2) + 1  # convergence, Table I, Table II, vessel
+    assert len(rows) == 2 + 1 + len(TABLE2) + 1  # learning (the seed and the mean), Table I, Table II, vessel
     assert not any(line.startswith("| PPO-RL |") for line in md)
     assert "JEDP-RL is the only method in this study: nothing to compare it with." in md
     figs.write_figures(tmp_path, data, paper)
@@ -394,15 +405,17 @@ def test_three_methods_get_a_row_each_and_jedp_is_compared_with_both(tmp_path, i
     paper = paper_values()
     md = mdown.markdown(tmp_path, data, paper, cl.claims(data, paper), [], {**info, "methods": list(THREE)})
     for label in ("PPO-RL", "JEDP-RL", "FrameStack-PPO"):
-        assert sum(line.startswith(f"| {label} |") for line in md) == 1 + 1 + len(TABLE2) + 1
+        assert sum(line.startswith(f"| {label} |") for line in md) == (5 + 1) + 1 + len(TABLE2) + 1
     comparisons = cl.comparisons(data)
     assert len(comparisons) == 2 * (1 + len(TABLE2) + 2)
     assert {c.method for c in comparisons} == {"PPO-RL", "FrameStack-PPO"}
     vs_fs = [c for c in comparisons if c.method == "FrameStack-PPO"]
-    assert {c.sr_verdict for c in vs_fs} == {"supported"} and {c.ae_verdict for c in vs_fs} == {"supported"}
+    agree = "exploratory (p = 0.0312 for, 1 against)"  # JEDP-RL better on all 5 seeds
+    assert {c.sr_verdict for c in vs_fs} == {agree} and {c.ae_verdict for c in vs_fs} == {agree}
     assert {c.sr_poi for c in vs_fs} == {"1.00 [1.00, 1.00]"} and {c.ae_poi for c in vs_fs} == {"1.00 [1.00, 1.00]"}
     assert "### JEDP-RL against every other method in the study" in md
-    assert any(line.startswith("| Table I | FrameStack-PPO | 68.8 [68.8, 68.8] | 1.00 [1.00, 1.00] |") for line in md)
+    row = "| Table I | FrameStack-PPO | 68.8 [68.8, 68.8] (68.8 / 68.8 / 68.8 / 68.8 / 68.8) | 1.00 [1.00, 1.00] |"
+    assert any(line.startswith(row) for line in md)
     assert any(line.startswith("| vessel fine-tuned | PPO-RL |") for line in md)
     # 5 seeds: the tables carry rliable's IQM; the paper's claims (JEDP-RL vs PPO-RL) are still there.
     assert any("IQM SR [%] / AE [mm]" in line for line in md)
@@ -445,7 +458,8 @@ def test_render_writes_the_report_and_a_summary_with_every_comparison(tmp_path, 
     assert all(set(c) == {"claim", "paper", "ours", "verdict"} for c in summary["claims"])
     assert set(summary["claims_tested"]) == {c["claim"] for c in summary["claims"]}
     assert {c["method"] for c in summary["comparisons"]} == {"PPO-RL", "FrameStack-PPO"}
-    assert all(c["sr_verdict"] == "inconclusive (n < 5: n = 2)" for c in summary["comparisons"])
+    assert all(c["sr_verdict"].startswith("exploratory (p = ") for c in summary["comparisons"])
+    assert summary["claims_primary"] == list(cl.PRIMARY)
     md = (tmp_path / "report.md").read_text()
     assert "| Table I | FrameStack-PPO |" in md and (tmp_path / "report.html").exists()
     assert not (tmp_path / "fig3a_training_curves.png").exists()
@@ -473,14 +487,51 @@ def test_controllers_get_rows_and_comparisons_but_no_training(tmp_path, info):
     md = mdown.markdown(tmp_path, data, paper, cl.claims(data, paper), [], info)
     assert sum(line.startswith("| controller `jacobian` |") for line in md) == 1 + len(TABLE2) + 1
     vessel_row = next(line for line in md if line.startswith("| controller `jacobian` | 12.5"))
-    assert "(upper 25.0 [25.0, 25.0] / lower 0.0 [0.0, 0.0]) | n/a |" in vessel_row
-    assert not any(line.startswith("| controller `jacobian` |") for line in mdown.convergence_table(data))
+    assert "(upper 25.0 [25.0, 25.0] (25.0 / 25.0 / 25.0 / 25.0 / 25.0) / lower 0.0 [0.0, 0.0]" in vessel_row
+    assert not any(line.startswith("| controller `jacobian` |") for line in mdown.learning_table(data))
     vs = [c for c in cl.comparisons(data) if c.method == "controller `jacobian`"]
     assert [c.evaluation for c in vs] == ["Table I", *(f"Table II {c.key}" for c in TABLE2), "vessel zero-shot"]
-    assert {c.sr_verdict for c in vs} == {"supported"} and {c.ae_verdict for c in vs} == {"supported"}
+    agree = "exploratory (p = 0.0312 for, 1 against)"
+    assert {c.sr_verdict for c in vs} == {agree} and {c.ae_verdict for c in vs} == {agree}
     (tmp_path / "report").mkdir()
     summary = render(tmp_path / "report", results, {**info, "seeds": 5}, [], figures=True)
     assert {c["method"] for c in summary["comparisons"]} == {"PPO-RL", "controller `jacobian`"}
     fig = figs.fig3b(data, paper)
     assert [t.get_text() for t in fig.axes[0].get_xticklabels()] == ["PPO-RL", "JEDP-RL"]
     plt.close(fig)
+
+
+def test_learning_table_censors_and_fig3a_draws_every_seed(tmp_path):
+    """Three seeds that succeed from the first episode: every run at plateau, each threshold reached at the
+    first step; a run that never succeeds is censored at its budget and makes the mean a lower bound."""
+    from jedp.runs.learning import learning
+
+    data = _seeded_study(tmp_path, METHODS, 3, {m: [1, 1, 1, 1] for m in METHODS})
+    assert data.at_plateau(METHODS) and data.conv == {m: [100, 100, 100] for m in METHODS}
+    rows = mdown.learning_table(data)
+    assert "| PPO-RL | 0 | yes | 1.00 / 1.00 / 0.00 | 100 | 100 | 100 | 100 |" in rows
+    fig = figs.fig3a(data)
+    ax = fig.axes[0]
+    thin = [line for line in ax.get_lines() if line.get_linewidth() == 0.6]
+    markers = [line for line in ax.get_lines() if line.get_marker() in ("o", "^", "*")]
+    plt.close(fig)
+    assert len(thin) == 2 * 3  # every seed's curve, both methods
+    assert len(markers) == 2 * 3 and all(len(m.get_xdata()) == 3 for m in markers)
+    never = learning(np.arange(1, 41) * 100, np.zeros(40))
+    data.learning["ppo"][1] = never
+    rows = mdown.learning_table(data)
+    # Flat at 0 is a plateau too, however low: it "converged" where it started.
+    assert "| PPO-RL | 1 | yes | 0.00 / 0.00 / 0.00 | > 4,000 | > 4,000 | > 4,000 | 100 |" in rows
+    assert "| PPO-RL | mean | | | >= 1,400 (lower bound: 1 of 3 censored) |" in " ".join(rows)
+
+
+def test_table1_shows_ae_over_all_and_over_successful_episodes(tmp_path, info):
+    data = _seeded_study(tmp_path, METHODS, 2, {"ppo": PPO_HITS[:2], "jedp": JEDP_HITS[:2]})
+    for s in data.seeds:
+        s["table1"]["ppo"]["AE_success"] = 1.5
+    lines = mdown.metrics_table(data, lambda s: s["table1"], {}, 15000)
+    assert "AE [mm] all episodes | AE [mm] successful" in lines[0]
+    ppo = next(line for line in lines if line.startswith("| PPO-RL |"))
+    assert "| 1.50 [1.50, 1.50] (1.50 / 1.50) |" in ppo
+    claim = next(c for c in cl.claims(data, paper_values()) if c.claim.startswith("Table I: JEDP-RL has lower average"))
+    assert "successful episodes" in claim.claim and "over all episodes" in claim.ours

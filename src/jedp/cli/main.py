@@ -391,7 +391,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="step counts: smoke (a few minutes, checks the pipeline), quick (about 75 min on v1 here, 30 on v0), "
         "paper (the paper's)",
     )
-    rp.add_argument("--seeds", type=int, default=1, help="trainings per method; >= 2 adds CIs, >= 5 allows verdicts")
+    rp.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        help="trainings per method, the statistical unit: >= 2 adds intervals, >= 7 lets a primary claim pass Holm",
+    )
     rp.add_argument(
         "--n-envs",
         type=int,

@@ -4,6 +4,8 @@
 |--------|-----------------------------------------------------------------------------------|
 | SR     | success rate: fraction of episodes whose tip came within 3 mm of the target (%)    |
 | AE     | average error: mean final tip-to-target distance over all episodes (mm)            |
+| AE_success | the same over the successful episodes only: the paper's AE (under 3 mm even at  |
+|        | 72 % SR) can only be this one                                                       |
 | NS     | navigation steps: mean number of RL steps of the successful episodes               |
 | TL     | trajectory length: mean tip path length of the successful episodes (mm), summed over |
 |        | every 5 ms substep, probes included; ``TL_probe`` is the probes' share              |
@@ -72,6 +74,7 @@ def summarize(episodes: Iterable[Episode]) -> dict[str, float]:
         "episodes": len(eps),
         "SR": 100.0 * _mean([float(e.success) for e in eps]) if eps else float("nan"),
         "AE": _mean([e.final_error_mm for e in eps]),
+        "AE_success": _mean([e.final_error_mm for e in ok]),
         "NS": _mean([e.steps for e in ok]),
         "TL": _mean([e.path_mm for e in ok]),
         "TL_probe": _mean([e.probe_path_mm for e in ok]),

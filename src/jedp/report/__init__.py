@@ -1,7 +1,9 @@
 """Reporting: reads a finished study's results and renders figures, tables, claims, Markdown, HTML, videos.
 
 - ``figures``: generic plot helpers (rollout pictures, rate axes, bar labels);
-- ``stats``: rliable's stratified-bootstrap CIs over seeds, IQM, probability of improvement, verdicts;
+- ``stats``: statistics with the seed as the unit: t-intervals / whole-seed bootstraps, exact sign-flip tests,
+  Holm over the primary claims, rliable's IQM and probability of improvement over seeds;
+- ``revision``: a re-rendered report's note on which verdicts moved from its original render;
 - ``paper``: the paper's numbers (``jedp/data/paper_values.json``) and their text;
 - ``study_data``: the per-seed numbers of a study, gathered from its results and run folders;
 - ``study_figures`` / ``claims`` / ``markdown`` / ``html_page`` / ``videos``: one output each;

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from jedp.report import paper as pt
-from jedp.report.claims import Comparison
+from jedp.report.claims import PRIMARY, Comparison
 from jedp.report.claims import comparisons as make_comparisons
-from jedp.report.stats import IQM_MIN_SEEDS, cell, fmt_interval, iqm, method_text, rule_text
+from jedp.report.stats import IQM_MIN_SEEDS, NAN, Scores, cell, fmt_interval, iqm, method_text, rule_text
 from jedp.report.study_data import Getter, StudyData, label, table1, table2, vessel_finetuned, vessel_zero_shot
+from jedp.runs.learning import PLATEAU_DRIFT, PLATEAU_RANGE, THRESHOLDS, Learning
 
 METRICS = ("SR", "AE", "NS", "TL")
 
@@ -28,67 +31,102 @@ def _with_iqm(data: StudyData) -> bool:
 
 
 def _iqm(data: StudyData, getter: Getter, m: str, k: str, digits: int) -> str:
-    return fmt_interval(iqm(data.target_scores(getter, m, k)), digits)
+    return fmt_interval(iqm(data.scores(getter, m, k)), digits)
+
+
+def _mean(values: Scores, digits: int = 1) -> str:
+    """The mean over seeds alone, for a share or a count shown beside a cell that has its interval."""
+    return fmt_interval((float(np.mean(values.finite)) if values.n else float("nan"), NAN, NAN), digits)
 
 
 def metrics_table(data: StudyData, getter: Getter, paper_rows: dict, ym: float) -> list[str]:
     """Markdown rows of SR/AE/NS/TL per method and controller for one evaluation, beside the paper's values."""
     with_iqm = _with_iqm(data)
     lines = [
-        "| Policy | YM | SR [%] | AE [mm] | NS | TL per decision [mm] | TL per substep [mm] (probes) | "
-        "distinct episodes | " + ("IQM SR [%] / AE [mm] | " if with_iqm else "") + "paper SR / AE / NS / TL |",
-        "|---|---|---|---|---|---|---|---|" + ("---|" if with_iqm else "") + "---|",
+        "| Policy | YM | SR [%] | AE [mm] all episodes | AE [mm] successful | NS | TL per decision [mm] | "
+        "TL per substep [mm]; probes' part (mean) | "
+        "distinct episodes of all (mean) | "
+        + ("IQM SR [%] / AE [mm] | " if with_iqm else "")
+        + "paper SR / AE / NS / TL |",
+        "|---|---|---|---|---|---|---|---|---|" + ("---|" if with_iqm else "") + "---|",
     ]
     for m in data.evaluated:
-        keys = (*METRICS, "TL_probe", "TL_decision", "distinct", "episodes")
+        keys = (*METRICS, "AE_success", "TL_probe", "TL_decision", "distinct", "episodes")
         v = {k: data.scores(getter, m, k) for k in keys}
         iqm_cell = f"{_iqm(data, getter, m, 'SR', 1)} / {_iqm(data, getter, m, 'AE', 2)} | " if with_iqm else ""
         lines.append(
-            f"| {label(m)} | {ym:g} | {cell(v['SR'])} | {cell(v['AE'], 2)} | {cell(v['NS'])} | "
-            f"{cell(v['TL_decision'])} | {cell(v['TL'])} ({cell(v['TL_probe'])}) | "
-            f"{cell(v['distinct'], 0)} of {cell(v['episodes'], 0)} | {iqm_cell}{_paper_row(paper_rows.get(m))} |"
+            f"| {label(m)} | {ym:g} | {cell(v['SR'])} | {cell(v['AE'], 2)} | {cell(v['AE_success'], 2)} | "
+            f"{cell(v['NS'])} | "
+            f"{cell(v['TL_decision'])} | {cell(v['TL'])}; probes {_mean(v['TL_probe'])} | "
+            f"{cell(v['distinct'], 0)} of {_mean(v['episodes'], 0)} | {iqm_cell}{_paper_row(paper_rows.get(m))} |"
         )
     return lines
 
 
-def _by_method(values: dict[str, list], methods, digits: int = 1) -> str:
-    """ "PPO-RL 1800, JEDP-RL 2000": one cell per method."""
-    return ", ".join(f"{label(m)} {cell(values[m], digits)}" for m in methods)
+def _steps(step: int | None, budget: int) -> str:
+    return f"> {budget:,}" if step is None else f"{step:,}"
+
+
+def _censored_mean(runs: list[Learning | None], threshold: float) -> str:
+    """Mean steps to ``threshold`` over seeds; a censored run counts at its budget and makes it a lower bound."""
+    known = [lr for lr in runs if lr is not None]
+    if not known:
+        return "n/a"
+    steps = [lr.reached[threshold] if lr.reached[threshold] is not None else lr.budget for lr in known]
+    censored = sum(lr.reached[threshold] is None for lr in known)
+    mean = sum(steps) / len(steps)
+    return f"{mean:,.0f}" if not censored else f">= {mean:,.0f} (lower bound: {censored} of {len(known)} censored)"
+
+
+def learning_table(data: StudyData) -> list[str]:
+    """Per run: at plateau or not (with the numbers the rule reads), the first step at each SR threshold
+    (censored at the budget) and the convergence step; per method, the mean steps to each threshold."""
+    th = " | ".join(f"steps to SR {t:g}" for t in THRESHOLDS)
+    lines = [
+        f"| Policy | seed | at plateau | smoothed SR at end / at 80 % / range of last 20 % | {th} | converged at |",
+        "|---|---|---|---|" + "---|" * len(THRESHOLDS) + "---|",
+    ]
+    for m in data.methods:
+        for s, lr in zip(data.seeds, data.learning[m], strict=True):
+            if lr is None:
+                lines.append(
+                    f"| {label(m)} | {s['seed']} | n/a (no episode log kept) | |" + " |" * len(THRESHOLDS) + " |"
+                )
+                continue
+            reached = " | ".join(_steps(lr.reached[t], lr.budget) for t in THRESHOLDS)
+            conv = _steps(lr.converged_at, lr.budget) if lr.at_plateau else "not at plateau"
+            lines.append(
+                f"| {label(m)} | {s['seed']} | {'yes' if lr.at_plateau else 'no'} | "
+                f"{lr.end:.2f} / {lr.at_80:.2f} / {lr.tail_range:.2f} | {reached} | {conv} |"
+            )
+        means = " | ".join(_censored_mean(data.learning[m], t) for t in THRESHOLDS)
+        lines.append(f"| {label(m)} | mean | | | {means} | |")
+    return lines
 
 
 def _training(data: StudyData, paper: dict) -> str:
-    """The training paragraph; the paper's numbers where the paper's two methods both ran."""
-    both = {"ppo", "jedp"} <= set(data.methods)
-    conv = f"Steps to convergence (definition in `jedp.runs.convergence`): {_by_method(data.conv, data.methods, 0)}"
-    if both:
-        conv += f"; ratio {cell(data.ratio, 2)} (paper {pt.convergence_note(paper)})"
-    ns = f"NS after convergence: {_by_method(data.ns_after, data.methods)}"
-    if both:
-        ns += f" (paper {pt.ns_after_note(paper)})"
-    return f"{conv}. {ns}."
-
-
-def _steps(c: float | None) -> str:
-    return "not converged" if c is None or c != c else f"{c:,.0f}"
-
-
-def convergence_table(data: StudyData) -> list[str]:
-    """Steps to convergence per seed, their mean with its CI, and NS after convergence, per method."""
-    lines = [
-        "| Policy | steps to convergence, per seed | mean [95 % CI] | NS after convergence [95 % CI] |",
-        "|---|---|---|---|",
-    ]
-    for m in data.methods:
-        per_seed = ", ".join(_steps(c) for c in data.conv[m])
-        lines.append(f"| {label(m)} | {per_seed} | {cell(data.conv[m], 0)} | {cell(data.ns_after[m])} |")
-    return lines
+    """The training paragraph: the plateau rule, and the paper's numbers where its two methods both ran."""
+    text = (
+        "Training SR is each episode's success flag smoothed with a trailing mean over 10 % of the run's "
+        "episodes (at least 20). A run is **at plateau** when its smoothed SR at the end differs by less than "
+        f"{PLATEAU_DRIFT:g} from its value at 80 % of the steps and varies by less than {PLATEAU_RANGE:g} "
+        "(max - min) over the last 20 % of the steps, so a collapse is not a plateau. A threshold a run never "
+        'reaches is censored at its budget ("> budget"); a mean that includes one is a lower bound. A run at '
+        f"plateau converged at the first step its smoothed SR came within {PLATEAU_DRIFT:g} of its plateau level "
+        "(the mean over the last 20 % of the steps). The convergence claim is tested only when every run of "
+        "both methods is at plateau. NS after convergence: the mean length of the successful training episodes "
+        f"in the last 20 % of the steps: {', '.join(f'{label(m)} {cell(data.ns_after[m])}' for m in data.methods)}"
+    )
+    if {"ppo", "jedp"} <= set(data.methods):
+        text += f" (paper {pt.ns_after_note(paper)}; steps to converge, paper {pt.convergence_note(paper)})"
+    return text + "."
 
 
 def comparison_table(rows: list[Comparison]) -> list[str]:
     """JEDP-RL against every other method, one row per evaluation and method."""
     return [
-        "| evaluation | JEDP-RL vs | SR: JEDP-RL - X [%] | P(JEDP-RL > X) on SR | verdict (SR higher) | "
-        "AE: JEDP-RL - X [mm] | P(JEDP-RL < X) on AE | verdict (AE lower) |",
+        "| evaluation | JEDP-RL vs | SR: JEDP-RL - X [%] | P(JEDP-RL > X) on SR | p (SR higher) | "
+        "AE: JEDP-RL - X [mm] | P(JEDP-RL < X) on AE | p (AE lower) |",
         "|---|---|---|---|---|---|---|---|",
         *[
             "| "
@@ -113,7 +151,8 @@ def _comparisons(data: StudyData, rows: list[Comparison]) -> list[str]:
         f"Every evaluation, JEDP-RL against each other method and controller ({others}). The difference is "
         "JEDP-RL minus the other, per seed (a controller runs every seed's evaluation sequence), with its "
         "95 % CI; P(JEDP-RL > X) is rliable's probability of improvement (on AE: "
-        "that JEDP-RL's error is lower) with its 95 % CI; the verdict follows the rule above.",
+        "that JEDP-RL's error is lower, AE over all episodes) with its whole-seed bootstrap 95 % CI; every row is "
+        "exploratory: the one-sided sign-flip p-values in JEDP-RL's favour (for) and against.",
         "",
         *comparison_table(rows),
         "",
@@ -147,21 +186,23 @@ def markdown(
         f"{steps['eval_steps']:,}-step evaluation sequences), {info['seeds']} seed(s), "
         f"on {info['machine']}; wall time {info['wall_s_total'] / 60:.1f} min.",
         "",
+        *([info["revised"], ""] if info.get("revised") else []),
         *([info["rerendered"], ""] if info.get("rerendered") else []),
-        method_text(data.stratified),
+        method_text(data.n_seeds),
         "",
         "Paper values from `jedp/data/paper_values.json` (source table/figure given there). "
         "Numbers at the `smoke` budget are meaningless; they only exercise the pipeline.",
         "",
         "## Claims, one by one",
         "",
-        rule_text(),
+        rule_text(len(PRIMARY), data.n_seeds),
         "",
-        "| claim | paper | ours | difference tested [95 % CI] | verdict |",
-        "|---|---|---|---|---|",
+        "| claim | primary | paper | ours | difference tested [95 % CI] (per seed) | verdict |",
+        "|---|---|---|---|---|---|",
         *[
-            f"| {md_cell(c)} | {md_cell(p)} | {md_cell(o)} | {md_cell(t)} | **{md_cell(v)}** |"
-            for c, p, o, t, v in claims
+            f"| {md_cell(c.claim)} | {'*primary*' if c.primary else 'exploratory'} | {md_cell(c.paper)} | "
+            f"{md_cell(c.ours)} | {md_cell(c.tested)} | **{md_cell(c.verdict)}** |"
+            for c in claims
         ],
         "",
         *_comparisons(data, comparisons),
@@ -171,7 +212,7 @@ def markdown(
         "",
         _training(data, paper),
         "",
-        *convergence_table(data),
+        *learning_table(data),
         "",
         "![NS after convergence](fig3b_navigation_steps.png)",
         "",

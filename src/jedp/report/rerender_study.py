@@ -8,10 +8,12 @@ figures again without training or evaluating anything, so the numbers stay those
 - run folders are looked up in ``FOLDER/runs/`` (``results.json`` keeps the study's own paths, e.g.
   ``reports/quick_v1/runs/...``); where none is kept, the training numbers stored in ``results.json``
   stand in, and the training figures are left as they are;
-- results written before they carried per-target metrics get them from the matching ``evals/*.json``
-  (same method, same overall metrics), so the bootstrap is stratified by target;
+- metrics that results written by older code lack (``RECOMPUTED``: AE over successful episodes) are
+  computed from the matching ``evals/*.json`` (same method or controller, same overall metrics) and its
+  stored episodes, by the code that computes them today (``jedp.evaluate.metrics.summarize``);
 - settings older results lack (methods, env ids, conditions) come from the evaluations and from
-  ``jedp.study.conditions``, the definitions the study used.
+  ``jedp.study.conditions``, the definitions the study used;
+- a "Revised" note at the top says which verdicts moved from the original render (``jedp.report.revision``).
 
 ``results.json``, ``state.json``, ``evals/`` and ``runs/`` are only read; the videos are the original ones.
 Run it as ``python -m jedp.report.rerender_study FOLDER [FOLDER ...]`` or ``jedp.report.rerender(folder)``.
@@ -25,6 +27,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from jedp.evaluate.metrics import Episode, summarize
 from jedp.report.study_data import has_episodes, methods_in
 from jedp.report.study_report import render
 
@@ -39,10 +42,27 @@ def _key(metrics: dict) -> str:
 
 
 def _match(metrics: dict, method: str, evals: list[dict]) -> dict | None:
-    """The evaluation these metrics came from: same method and same overall metrics, and unambiguous."""
-    found = [e for e in evals if e.get("method") == method and _key(e["overall"]) == _key(metrics)]
+    """The evaluation these metrics came from: same method (or controller) and same overall metrics, and
+    unambiguous."""
+    found = [
+        e for e in evals if method in (e.get("method"), e.get("controller")) and _key(e["overall"]) == _key(metrics)
+    ]
     per_target = {json.dumps(e.get("per_target"), sort_keys=True) for e in found}
     return found[0] if found and len(per_target) == 1 else None
+
+
+#: Metrics newer than some stored results whose inputs (success, final error) every stored episode holds;
+#: others (distinct episodes, TL per decision) need fields older episodes lack, and stay n/a there.
+RECOMPUTED = ("AE_success",)
+
+
+def _recomputed(ev: dict) -> dict:
+    """``RECOMPUTED`` metrics from an evaluation's stored episodes, by today's code (none without episodes)."""
+    episodes = [
+        Episode(e["target_index"], e["success"], e["final_error_mm"], e["steps"], e["path_mm"])
+        for e in ev.get("episodes", [])
+    ]
+    return {k: v for k, v in summarize(episodes).items() if k in RECOMPUTED} if episodes else {}
 
 
 def _local_run(path: str, folder: Path) -> str:
@@ -52,21 +72,23 @@ def _local_run(path: str, folder: Path) -> str:
 
 
 def _localize(results: dict, folder: Path, evals: list[dict]) -> tuple[dict, dict[str, str]]:
-    """``results`` with local run folders and per-target metrics; also the env id of each evaluation kind."""
+    """``results`` with local run folders and the ``RECOMPUTED`` metrics; also the env id of each evaluation kind."""
     results = copy.deepcopy(results)
     envs: dict[str, str] = {}
     for seed in results["seeds"]:
         seed["runs"] = {k: _local_run(r, folder) for k, r in seed["runs"].items()}
         entries = [("train", m, seed["table1"]) for m in seed["table1"]]
         entries += [("train", m, per) for per in seed["table2"].values() for m in per]
-        entries += [("transfer", m, {m: v[w]}) for m, v in seed["vessel"].items() for w in ("zero_shot", "finetuned")]
+        entries += [
+            ("transfer", m, {m: v[w]}) for m, v in seed["vessel"].items() for w in ("zero_shot", "finetuned") if w in v
+        ]
         for kind, m, per in entries:
             ev = _match(per[m], m, evals)
             if ev is None:
                 continue
             envs.setdefault(kind, ev["env_id"])
-            if not per[m].get("per_target"):
-                per[m]["per_target"] = ev.get("per_target") or {}
+            for k, v in _recomputed(ev).items():
+                per[m].setdefault(k, v)
     return results, envs
 
 

@@ -1,37 +1,55 @@
-"""Statistics over seeds with rliable: stratified-bootstrap CIs, IQM, probability of improvement, verdicts.
+"""Statistics with the seed as the unit: intervals, exact paired tests, Holm over pre-registered claims.
 
-Every CI is rliable's (``rliable.library.get_interval_estimates``, percentile method): runs are seeds and
-tasks are the evaluation's targets where per-target scores exist, so seeds are resampled within each
-target (a stratified bootstrap); a quantity with one number per seed (convergence, episode length) is one
-task. Seeds are few, so verdicts need ``MIN_SEEDS`` of them: with 3 seeds a bootstrap CI excludes zero
-whenever the three differences share a sign.
+One training per seed plays every evaluation target, so a seed's targets share one policy and are
+correlated: the unit of replication is the seed, never the (seed, target) pair. Every number here is
+computed from one value per seed (a seed's value: the episode-weighted mean over its targets, exactly the
+evaluation's own number), so resampling or permuting targets within seeds, which would build pseudo-seeds
+out of several policies and shrink the spread, never happens.
+
+- ``interval``: below ``BOOTSTRAP_MIN_SEEDS`` seeds the Student-t 95 % interval of the per-seed values (or
+  of paired per-seed differences), n - 1 degrees of freedom; from there on rliable's percentile bootstrap
+  over whole seeds (a seeds x 1 matrix). A bootstrap over 5 seeds has only 126 distinct resamples and its
+  percentile interval excludes zero whenever all differences share a sign, whatever their spread.
+- ``sign_flip_p``: the exact paired sign-flip permutation test (all 2^n sign patterns of the per-seed
+  differences), one-sided. With n seeds no p-value can go below 2^-n.
+- ``holm``: Holm's step-down adjustment over the primary claims, which are fixed in code
+  (``jedp.report.claims.PRIMARY``) before any run; every other row is exploratory.
+- ``iqm`` and ``probability_of_improvement``: rliable's, over seeds (one task), with whole-seed bootstrap CIs.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Iterator
+import itertools
+import math
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 from rliable import library as rly
 from rliable import metrics as rlm
+from scipy import stats as sps
 
 #: Seed of numpy's global RNG during every bootstrap. rliable resamples with ``np.random.choice`` (its
 #: ``random_state`` only reaches arch, which deprecates it), so seeding that RNG makes a report
 #: deterministic; the caller's RNG state is restored afterwards.
 BOOTSTRAP_SEED = 0
-#: Bootstrap replications per CI. rliable's default (50,000) would make a many-seed report take minutes;
-#: 1000 keep the 2.5 % tails at 25 replications each, enough for cells shown to 1-2 digits.
+#: Bootstrap replications per CI: enough for cells shown to 1-2 digits (25 replications in each 2.5 % tail).
 REPS = 1000
-#: Replications per training-curve band (one CI per grid point, all in one call).
-CURVE_REPS = 500
 CONFIDENCE = 0.95
-#: With fewer seeds every verdict is "inconclusive (n < 5: ...)": 3 differences of one sign already give
-#: a bootstrap CI that excludes zero, whatever their spread.
-MIN_SEEDS = 5
+#: From this many seeds on, a whole-seed bootstrap replaces the t-interval (below it the bootstrap's
+#: few distinct resamples make its percentile interval too narrow).
+BOOTSTRAP_MIN_SEEDS = 10
+#: One-sided significance level of every test (the paper's direction, and the opposite one).
+ALPHA = 0.05
 #: The tables add the IQM from this many seeds on (below it the trimmed seeds would leave too few).
 IQM_MIN_SEEDS = 3
+#: Per-seed values are listed beside an interval up to this many seeds; more give their min-max.
+SPREAD_LIST_MAX = 5
+#: The sign-flip test enumerates all 2^n patterns up to this many seeds; above, ``SIGN_FLIP_DRAWS`` random
+#: patterns at the fixed seed (an unbiased estimate, no longer exact).
+SIGN_FLIP_EXACT_MAX = 20
+SIGN_FLIP_DRAWS = 200_000
 
 NAN = float("nan")
 Interval = tuple[float, float, float]
@@ -40,78 +58,32 @@ Interval = tuple[float, float, float]
 
 @dataclass(frozen=True, eq=False)
 class Scores:
-    """One quantity over seeds, laid out for rliable's stratified bootstrap: seeds x targets.
+    """One quantity, one value per seed (NaN: the seed has none). ``a - b`` pairs two by seed."""
 
-    A seed's value is a weighted mean over its targets, ``sum_t num[s, t] / sum_t den[s, t]`` (``den``: the
-    episodes the metric averages over at target t, e.g. all episodes for SR, the successful ones for NS),
-    so the bootstrap estimates the very number a table cell shows (the evaluation's episode-weighted
-    value, not a mean of per-target rates). A difference of two methods holds both sides (``sign`` +1 and
-    -1), paired by seed. ``totals`` holds the seeds' own values (the cell's mean and the tie rule use them
-    exactly); a NaN total marks a seed without a value.
-    """
-
-    num: np.ndarray
-    """sides x seeds x targets."""
-    den: np.ndarray
-    """sides x seeds x targets."""
-    sign: tuple[float, ...]
-    totals: np.ndarray
-    stratified: bool = False
-    """True when the columns are targets; False for one column (a bootstrap over seeds only)."""
+    values: np.ndarray
 
     @classmethod
     def per_seed(cls, values: Iterable[float | None]) -> Scores:
-        """One number per seed (None or NaN: the seed has none)."""
-        totals = np.array([NAN if v is None else float(v) for v in values], float)
-        return cls(totals[None, :, None], np.ones((1, len(totals), 1)), (1.0,), totals)
-
-    @classmethod
-    def by_target(cls, num: np.ndarray, den: np.ndarray, totals: np.ndarray) -> Scores:
-        """Seeds x targets numerators and denominators of one method's metric."""
-        return cls(np.asarray(num, float)[None], np.asarray(den, float)[None], (1.0,), np.asarray(totals, float), True)
+        return cls(np.array([NAN if v is None else float(v) for v in values], float))
 
     @property
     def ok(self) -> np.ndarray:
-        """Mask of the seeds with a value (finite total, finite parts, episodes on every side)."""
-        parts = np.isfinite(self.num).all(axis=(0, 2)) & np.isfinite(self.den).all(axis=(0, 2))
-        return np.isfinite(self.totals) & parts & (self.den.sum(axis=2) > 0).all(axis=0)
+        """Mask of the seeds with a value."""
+        return np.isfinite(self.values)
 
     @property
     def n(self) -> int:
         """How many seeds have a value."""
         return int(self.ok.sum())
 
+    @property
+    def finite(self) -> np.ndarray:
+        """The seeds' values, missing ones dropped."""
+        return self.values[self.ok]
+
     def __sub__(self, other: Scores) -> Scores:
-        """Difference paired by seed; stratified where both sides have the same targets."""
-        totals = self.totals - other.totals
-        if self.stratified and other.stratified and self.num.shape[1:] == other.num.shape[1:]:
-            sign = self.sign + tuple(-x for x in other.sign)
-            return Scores(
-                np.concatenate([self.num, other.num]), np.concatenate([self.den, other.den]), sign, totals, True
-            )
-        return Scores.per_seed(totals)
-
-
-class _Resampled:
-    """The statistic of one bootstrap replication, given the seeds x targets index matrix rliable drew.
-
-    rliable's ``StratifiedBootstrap`` resamples seeds within each target; bootstrapping the matrix of
-    seed indices (``ids[s, t] = s``) hands each replication its indices, so numerators and denominators
-    (and both sides of a difference) are resampled together. Each resampled row is a pseudo-seed made of
-    per-target outcomes; the statistic is the mean of the pseudo-seeds' values.
-    """
-
-    def __init__(self, s: Scores, ok: np.ndarray) -> None:
-        self.num, self.den, self.sign = s.num[:, ok], s.den[:, ok], np.asarray(s.sign)
-        self.cols = np.arange(self.num.shape[2])[None, :]
-
-    def __call__(self, ids: np.ndarray) -> np.ndarray:
-        rows = ids.astype(int)
-        num = self.num[:, rows, self.cols].sum(axis=2)
-        den = self.den[:, rows, self.cols].sum(axis=2)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            values = (self.sign[:, None] * num / den).sum(axis=0)
-        return np.array([np.nanmean(values) if np.isfinite(values).any() else NAN])
+        """Difference paired by seed (NaN where either side has no value)."""
+        return Scores(self.values - other.values)
 
 
 def as_scores(values: Scores | Iterable[float | None]) -> Scores:
@@ -129,136 +101,228 @@ def fixed_seed(seed: int = BOOTSTRAP_SEED) -> Iterator[None]:
         np.random.set_state(state)
 
 
-_CACHE: dict[tuple, np.ndarray] = {}
-_CACHE_SIZE = 4096
+def _seed_bootstrap(arrays: list[np.ndarray], func: Callable, reps: int = REPS) -> np.ndarray:
+    """rliable's 95 % percentile CI of ``func`` over seeds x 1 matrices (whole seeds resampled), at the
+    fixed seed: (low, high)."""
+    score = arrays if len(arrays) > 1 else arrays[0]
+    with fixed_seed():
+        _, ci = rly.get_interval_estimates(
+            {"x": score}, func, reps=reps, confidence_interval_size=CONFIDENCE, method="percentile"
+        )
+    return np.asarray(ci["x"], float).reshape(-1)
 
 
-def _constant(*arrays: np.ndarray, seed_axis: int = 0) -> bool:
-    """Every seed (index along ``seed_axis``) the same in every input: every resample is the data itself (a
-    zero-width CI)."""
-    return all(np.all(a == np.take(a, [0], axis=seed_axis)) for a in arrays)
+def t_interval(x: np.ndarray) -> tuple[float, float]:
+    """Student-t 95 % interval of the mean of ``x`` (n - 1 degrees of freedom)."""
+    n = len(x)
+    half = sps.t.ppf(0.5 + CONFIDENCE / 2, n - 1) * np.std(x, ddof=1) / math.sqrt(n)
+    m = float(np.mean(x))
+    return m - float(half), m + float(half)
 
 
-def _ci(score: np.ndarray | list[np.ndarray], func: Callable, reps: int, key: tuple | None = None) -> np.ndarray:
-    """rliable's 95 % percentile CI of ``func`` (2 x k: lows, highs) at the fixed seed.
-
-    Each bootstrap costs ~0.1-0.3 s (arch's per-replication overhead) and the report asks for the same
-    quantity more than once (a table cell, its claim, its comparison), so results are memoised by data
-    (``key``, or the arrays themselves), statistic and replications.
-    """
-    arrays = score if isinstance(score, list) else [score]
-    key = (func if key is None else type(func), reps, key or tuple((a.shape, a.tobytes()) for a in arrays))
-    if key not in _CACHE:
-        with fixed_seed():
-            _, ci = rly.get_interval_estimates(
-                {"x": score}, func, reps=reps, confidence_interval_size=CONFIDENCE, method="percentile"
-            )
-        if len(_CACHE) >= _CACHE_SIZE:
-            _CACHE.clear()
-        _CACHE[key] = np.asarray(ci["x"], float).reshape(2, -1)
-    return _CACHE[key].copy()
-
-
-def _iqm(x: np.ndarray) -> np.ndarray:
-    return np.array([rlm.aggregate_iqm(x)])
-
-
-def _curve_mean(x: np.ndarray) -> np.ndarray:
-    """Mean over runs and tasks at every step (rliable's runs x tasks x steps layout)."""
-    return x.mean(axis=(0, 1))
-
-
-def interval(values: Scores | Iterable[float | None], reps: int = REPS) -> Interval:
-    """Mean over seeds and its 95 % stratified-bootstrap CI (NaN CI with fewer than 2 seeds).
-
-    Seeds whose parts are all equal make a zero-width CI: every resample is the data itself, so the
-    bootstrap is skipped.
-    """
-    s = as_scores(values)
-    ok = s.ok
-    if not ok.any():
+def interval(values: Scores | Iterable[float | None]) -> Interval:
+    """Mean over seeds and its 95 % interval over seeds (t below ``BOOTSTRAP_MIN_SEEDS``, else whole-seed
+    bootstrap); NaN interval with fewer than 2 seeds, zero width where every seed has the same value."""
+    x = as_scores(values).finite
+    if len(x) == 0:
         return NAN, NAN, NAN
-    mean = float(s.totals[ok].mean())
-    n = int(ok.sum())
-    if n < 2:
+    mean = float(x.mean())
+    if len(x) < 2:
         return mean, NAN, NAN
-    num, den = s.num[:, ok], s.den[:, ok]
-    if _constant(num, den, seed_axis=1):
+    if np.all(x == x[0]):
         return mean, mean, mean
-    ids = np.repeat(np.arange(n, dtype=float)[:, None], num.shape[2], axis=1)
-    key = (num.tobytes(), den.tobytes(), num.shape, s.sign)
-    lo, hi = _ci(ids, _Resampled(s, ok), reps, key)[:, 0]
+    if len(x) < BOOTSTRAP_MIN_SEEDS:
+        return (mean, *t_interval(x))
+    lo, hi = _seed_bootstrap([x[:, None]], lambda s: np.array([s.mean()]))
     return mean, float(lo), float(hi)
 
 
-def _finite_rows(x: np.ndarray) -> np.ndarray:
-    x = np.asarray(x, float)
-    x = x[:, None] if x.ndim == 1 else x
-    return x[np.isfinite(x).all(axis=1)]
+def interval_method(n: int) -> str:
+    """Which interval ``interval`` gives for ``n`` seeds."""
+    if n < 2:
+        return "none (one seed)"
+    return "Student-t" if n < BOOTSTRAP_MIN_SEEDS else "whole-seed bootstrap"
 
 
-def iqm(scores: np.ndarray, reps: int = REPS) -> Interval:
-    """rliable's interquartile mean over seeds x targets (raw per-target scores) with its 95 % CI."""
-    x = _finite_rows(scores)
+def iqm(values: Scores | Iterable[float | None]) -> Interval:
+    """rliable's interquartile mean of the per-seed values, with its whole-seed bootstrap 95 % CI."""
+    x = as_scores(values).finite
     if len(x) == 0:
         return NAN, NAN, NAN
-    point = float(rlm.aggregate_iqm(x))
+    point = float(rlm.aggregate_iqm(x[:, None]))
     if len(x) < 2:
         return point, NAN, NAN
-    if _constant(x):
+    if np.all(x == x[0]):
         return point, point, point
-    lo, hi = _ci(x, _iqm, reps)[:, 0]
+    lo, hi = _seed_bootstrap([x[:, None]], lambda s: np.array([rlm.aggregate_iqm(s)]))
     return point, float(lo), float(hi)
 
 
 def _poi_pairs(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """rliable's ``probability_of_improvement``, vectorised for the bootstrap replications.
 
-    Per target, the Mann-Whitney U of x over y divided by n_x * n_y is P(x > y) + P(x = y) / 2 over all
-    (x-seed, y-seed) pairs; rliable's shortcut of 0.5 for identical columns is the same number. rliable
-    calls scipy once per target and replication (seconds per CI); ``tests/test_stats.py`` checks the two
-    agree.
+    Per task (column), the Mann-Whitney U of x over y divided by n_x * n_y is P(x > y) + P(x = y) / 2 over
+    all (x-seed, y-seed) pairs; rliable's shortcut of 0.5 for identical columns is the same number.
+    ``tests/test_stats.py`` checks the two agree.
     """
     gt = (x[:, None, :] > y[None, :, :]).mean(axis=(0, 1))
     eq = (x[:, None, :] == y[None, :, :]).mean(axis=(0, 1))
     return np.array([np.mean(gt + 0.5 * eq)])
 
 
-def probability_of_improvement(x: np.ndarray, y: np.ndarray, reps: int = REPS) -> Interval:
-    """P(x > y), rliable's probability of improvement over seeds, averaged over targets, with its 95 % CI.
-
-    ``x`` and ``y`` are seeds x targets (higher is better; pass negated scores where lower is). The point
-    estimate is rliable's own function; the CI resamples each method's seeds independently within each
-    target (rliable's ``StratifiedIndependentBootstrap``). Targets missing for either method are dropped.
-    """
-    x, y = _finite_rows(x), _finite_rows(y)
-    if len(x) == 0 or len(y) == 0 or x.shape[1] != y.shape[1]:
+def probability_of_improvement(x: Scores | Iterable[float | None], y: Scores | Iterable[float | None]) -> Interval:
+    """P(X > Y) over seed pairs (rliable's probability of improvement, one task) with its 95 % CI from
+    rliable's independent bootstrap of each method's seeds. Pass negated scores where lower is better."""
+    a, b = as_scores(x).finite, as_scores(y).finite
+    if len(a) == 0 or len(b) == 0:
         return NAN, NAN, NAN
-    point = float(rlm.probability_of_improvement(x, y))
-    if len(x) < 2 or len(y) < 2:
+    point = float(rlm.probability_of_improvement(a[:, None], b[:, None]))
+    if len(a) < 2 or len(b) < 2:
         return point, NAN, NAN
-    if _constant(x, y):
+    if np.all(a == a[0]) and np.all(b == b[0]):
         return point, point, point
-    lo, hi = _ci([x, y], _poi_pairs, reps)[:, 0]
+    lo, hi = _seed_bootstrap([a[:, None], b[:, None]], _poi_pairs)
     return point, float(lo), float(hi)
 
 
-def band(curves: np.ndarray, reps: int = CURVE_REPS) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """Mean curve over seeds (rows) and its pointwise 95 % bootstrap band (None with one seed).
-
-    rliable's sample-efficiency layout (runs x tasks x steps, one task): each grid point's seeds are
-    resampled independently, as rliable does for its curves.
-    """
+def band(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Mean curve over seeds (rows) and its pointwise 95 % interval over seeds (``interval``'s rule,
+    vectorised for the t case); None with one seed."""
     y = np.asarray(curves, float)
     mean = y.mean(axis=0)
-    if len(y) < 2:
+    n = len(y)
+    if n < 2:
         return mean, None, None
-    if _constant(y):
-        return mean, mean.copy(), mean.copy()
-    lo, hi = _ci(y[:, None, :], _curve_mean, reps)
+    if n < BOOTSTRAP_MIN_SEEDS:
+        half = sps.t.ppf(0.5 + CONFIDENCE / 2, n - 1) * y.std(axis=0, ddof=1) / math.sqrt(n)
+        return mean, mean - half, mean + half
+    with fixed_seed():
+        _, ci = rly.get_interval_estimates(
+            {"x": y[:, None, :]}, lambda s: s.mean(axis=(0, 1)), reps=REPS // 2, method="percentile"
+        )
+    lo, hi = np.asarray(ci["x"], float)
     return mean, lo, hi
 
 
+# ---------------------------------------------------------------------------------------------- tests
+def sign_flip_p(diffs: Scores | Iterable[float | None], direction: int) -> float:
+    """One-sided exact paired sign-flip permutation p-value of the mean per-seed difference.
+
+    Under the null the sign of each seed's difference is a fair coin; p is the share of the 2^n sign
+    patterns whose mean is at least as far in ``direction`` (+1: greater, -1: smaller) as the observed one
+    (zeros stay zero). NaN without a seed. Above ``SIGN_FLIP_EXACT_MAX`` seeds, random patterns estimate it.
+    """
+    d = as_scores(diffs).finite
+    n = len(d)
+    if n == 0:
+        return NAN
+    if n <= SIGN_FLIP_EXACT_MAX:
+        signs = np.array(list(itertools.product((1.0, -1.0), repeat=n)))
+    else:
+        signs = np.random.default_rng(BOOTSTRAP_SEED).choice((1.0, -1.0), size=(SIGN_FLIP_DRAWS, n))
+    means = direction * (signs @ d) / n
+    observed = direction * d.mean()
+    tol = 1e-12 * max(1.0, float(np.abs(d).max()))
+    return float(np.mean(means >= observed - tol))
+
+
+def min_p(n: int) -> float:
+    """The smallest one-sided p-value an exact sign-flip test over ``n`` seeds can give: 2^-n."""
+    return 2.0**-n
+
+
+def holm(pvalues: Sequence[float]) -> list[float]:
+    """Holm's step-down adjusted p-values (monotone, at most 1); a NaN p (an untested claim) counts as 1,
+    so an untested claim still takes its place in the family."""
+    p = np.array([1.0 if not np.isfinite(v) else float(v) for v in pvalues])
+    m = len(p)
+    order = np.argsort(p, kind="stable")
+    adjusted = np.empty(m)
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p[i]))
+        adjusted[i] = running
+    return adjusted.tolist()
+
+
+def seeds_needed(n_claims: int, alpha: float = ALPHA) -> int:
+    """The fewest seeds for which the sign-flip test's smallest p passes Holm's first step (alpha / m)."""
+    return max(1, math.ceil(math.log2(n_claims / alpha)))
+
+
+def significance_text(n: int, n_claims: int, alpha: float = ALPHA) -> str:
+    """Whether any primary claim can reach significance with ``n`` seeds, and how many seeds it would take."""
+    first = alpha / n_claims
+    need = seeds_needed(n_claims, alpha)
+    head = (
+        f"n = {n}: the smallest one-sided p is 1/{2**n} = {min_p(n):.4g}; Holm over {n_claims} primary claims "
+        f"needs {first:.4g} for its first step"
+    )
+    if min_p(n) <= first:
+        return f"{head}: a primary claim can be supported when the seeds agree ({need} seeds are the fewest that can)."
+    return (
+        f"{head}: no primary claim can be supported with {n} seed{'s' if n != 1 else ''}; {need} seeds are the "
+        "fewest that can "
+        f"(1/{2**need} = {min_p(need):.4g})."
+    )
+
+
+def _tie(d: np.ndarray) -> bool:
+    return len(d) > 0 and bool(np.all(d == 0))
+
+
+def exploratory(diffs: Scores | Iterable[float | None], direction: int) -> str:
+    """An exploratory row's verdict: its one-sided p-values (the paper's direction and against), no claim."""
+    d = as_scores(diffs).finite
+    if len(d) == 0:
+        return "no data"
+    if _tie(d):
+        return "exploratory (tie: every difference 0)"
+    return f"exploratory (p = {sign_flip_p(d, direction):.3g} for, {sign_flip_p(d, -direction):.3g} against)"
+
+
+@dataclass(frozen=True)
+class ClaimTest:
+    """One primary claim's test: the per-seed differences and the paper's direction, or why it is untested."""
+
+    diffs: Scores | None
+    direction: int
+    untested: str | None = None
+    """Why the claim is not tested (e.g. "runs not at plateau"); None when it is."""
+
+    def p(self, direction: int) -> float:
+        if self.untested or self.diffs is None or self.diffs.n == 0 or _tie(self.diffs.finite):
+            return NAN
+        return sign_flip_p(self.diffs, direction)
+
+
+def primary_verdicts(tests: Sequence[ClaimTest], alpha: float = ALPHA) -> list[str]:
+    """Holm-adjusted verdicts over the whole primary family (untested claims count with p = 1).
+
+    **supported** when the Holm-adjusted p in the paper's direction is <= ``alpha``, **contradicted** when
+    the Holm-adjusted p of the opposite one-sided test is, **inconclusive** otherwise.
+    """
+    p_for = [t.p(t.direction) for t in tests]
+    p_against = [t.p(-t.direction) for t in tests]
+    h_for, h_against = holm(p_for), holm(p_against)
+    out = []
+    for t, pf, hf, ha in zip(tests, p_for, h_for, h_against, strict=True):
+        if t.untested:
+            out.append(f"not tested ({t.untested})")
+        elif t.diffs is None or t.diffs.n == 0:
+            out.append("no data")
+        elif not np.isfinite(pf):
+            out.append("inconclusive (tie: every difference 0)")
+        elif hf <= alpha:
+            out.append(f"supported (Holm p = {hf:.3g})")
+        elif ha <= alpha:
+            out.append(f"contradicted (Holm p = {ha:.3g})")
+        else:
+            out.append(f"inconclusive (Holm p = {hf:.3g} for, {ha:.3g} against)")
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- text
 def fmt_interval(iv: Interval, digits: int = 1) -> str:
     """ "m" or "m [lo, hi]"; "n/a" without a value."""
     m, lo, hi = iv
@@ -269,62 +333,53 @@ def fmt_interval(iv: Interval, digits: int = 1) -> str:
     return f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
 
 
+def spread(values: Scores | Iterable[float | None], digits: int = 1) -> str:
+    """The per-seed values ("a / b / c", n/a for a seed without one), or "min-max a-b" beyond
+    ``SPREAD_LIST_MAX`` seeds; empty for one seed."""
+    s = as_scores(values)
+    if len(s.values) < 2:
+        return ""
+    if len(s.values) <= SPREAD_LIST_MAX:
+        return " / ".join("n/a" if not np.isfinite(v) else f"{v:.{digits}f}" for v in s.values)
+    x = s.finite
+    return f"min-max {x.min():.{digits}f}-{x.max():.{digits}f}" if len(x) else "n/a"
+
+
 def cell(values: Scores | Iterable[float | None], digits: int = 1) -> str:
-    """A table cell: the mean over seeds, with its 95 % CI in brackets where there are >= 2 seeds."""
-    return fmt_interval(interval(values), digits)
+    """A table cell: the mean over seeds, its 95 % interval in brackets (>= 2 seeds) and the per-seed spread."""
+    iv = interval(values)
+    text = fmt_interval(iv, digits)
+    extra = spread(values, digits) if np.isfinite(iv[0]) else ""
+    return f"{text} ({extra})" if extra else text
 
 
-def verdict(diffs: Scores | Iterable[float | None], direction: int) -> str:
-    """Does the per-seed difference (JEDP-RL minus the other) have the claimed sign (+1 / -1)?
-
-    "supported" only when its 95 % CI excludes zero in that direction, "contradicted" when it excludes
-    zero the other way, "inconclusive" otherwise; always "inconclusive (n < 5: n = k)" with fewer than
-    ``MIN_SEEDS`` seeds. A tie (every difference exactly 0, e.g. 0 % vs 0 % SR at a tiny budget) is never
-    support, not even for a ">=" claim: the paper's claims are that JEDP-RL does better.
-    """
-    s = as_scores(diffs)
-    n = s.n
-    if n == 0:
-        return "no data"
-    tie = bool(np.all(s.totals[s.ok] == 0))
-    if n < MIN_SEEDS:
-        return f"inconclusive (n < {MIN_SEEDS}: n = {n}" + (", tie)" if tie else ")")
-    if tie:
-        return "inconclusive (tie: every difference 0)"
-    _, lo, hi = interval(s)
-    if lo * direction > 0 and hi * direction > 0:
-        return "supported"
-    if lo * direction < 0 and hi * direction < 0:
-        return "contradicted"
-    return "inconclusive (CI spans 0)"
-
-
-def rule_text() -> str:
-    """The verdict rule as the report states it (the same rule as ``verdict``)."""
+def rule_text(n_claims: int, n: int) -> str:
+    """The verdict rule as the report states it (``primary_verdicts`` and ``exploratory``)."""
     return (
-        "A verdict is **supported** only when the 95 % CI of the per-seed difference (JEDP-RL minus the other "
-        "method, paired by seed) excludes zero in the paper's direction, **contradicted** when it excludes zero "
-        f"the other way, and **inconclusive** otherwise. With fewer than {MIN_SEEDS} seeds every verdict is "
-        f"**inconclusive (n < {MIN_SEEDS})**, whatever the numbers: with 3 seeds a bootstrap CI excludes zero "
-        "whenever the three differences share a sign. A tie (every difference exactly 0) is never support."
+        f"Each claim is tested with an exact paired sign-flip permutation test over seeds (all 2^n sign "
+        f"patterns of the per-seed differences, JEDP-RL minus the other method), one-sided in the paper's "
+        f"direction, and the opposite one-sided test for **contradicted**. The {n_claims} **primary claims** "
+        f"(marked *primary*) were fixed in code (`jedp.report.claims.PRIMARY`) before any run; their verdicts "
+        f"are Holm-adjusted over the primary set at one-sided alpha = {ALPHA:g}: **supported** when the "
+        f"adjusted p in the paper's direction is <= {ALPHA:g}, **contradicted** when the adjusted opposite p "
+        f"is, **inconclusive** otherwise; a claim not tested counts as p = 1 in the family. Every other row is "
+        f"**exploratory**: its interval and both one-sided p-values, no verdict. "
+        f"{significance_text(n, n_claims)} A tie (every difference exactly 0) is never support."
     )
 
 
-def method_text(stratified: bool) -> str:
-    """How the CIs were computed, for the report's header: which quantities are stratified by target."""
-    strata = (
-        "tasks = the evaluation's targets: seeds are resampled within each target, and a resampled seed's "
-        "value is its targets' episode-weighted mean, as the evaluation's own value is"
-        if stratified
-        else "one task: these results hold no per-target metrics, so seeds are resampled as a whole"
-    )
+def method_text(n: int) -> str:
+    """How the intervals were computed, for the report's header."""
     return (
-        "Cells: the mean over seeds; with >= 2 seeds, a 95 % stratified-bootstrap CI in brackets "
-        f"(rliable `get_interval_estimates`, percentile, {REPS} replications, numpy seed {BOOTSTRAP_SEED}; "
-        f"runs = seeds, {strata}). Training and fine-tuning quantities (steps to convergence, NS after "
-        "convergence, episode length, branch SR) have one number per seed and are resampled over seeds. "
-        "One seed gives its value with no CI. "
-        f"From {IQM_MIN_SEEDS} seeds on the tables add rliable's IQM over seeds x targets. "
-        "P(JEDP-RL > X) is rliable's `probability_of_improvement` (per target over seed pairs, averaged over "
-        "targets; with one seed, over targets only) with its CI from rliable's independent stratified bootstrap."
+        "The seed is the unit: one training per seed plays every target, so a seed's targets share one policy "
+        "and are correlated, and resampling targets within seeds would build pseudo-seeds out of several "
+        "policies and make intervals too narrow. Every cell is computed from one value per seed (its "
+        "episode-weighted mean over the targets, the evaluation's own number): the mean over seeds, its 95 % "
+        f"interval in brackets and the per-seed values in parentheses (min-max beyond {SPREAD_LIST_MAX} seeds). "
+        f"Below {BOOTSTRAP_MIN_SEEDS} seeds the interval is Student-t with n - 1 degrees of freedom, of the "
+        "per-seed values or of the paired per-seed differences; from "
+        f"{BOOTSTRAP_MIN_SEEDS} seeds on, rliable's percentile bootstrap over whole seeds ({REPS} replications, "
+        f"numpy seed {BOOTSTRAP_SEED}). This study: n = {n}, {interval_method(n)}. "
+        f"From {IQM_MIN_SEEDS} seeds on the tables add rliable's IQM over seeds; P(JEDP-RL > X) is rliable's "
+        "`probability_of_improvement` over seed pairs; both with whole-seed bootstrap CIs."
     )

@@ -12,46 +12,11 @@ import numpy as np
 from jedp.methods import METHODS
 from jedp.report.stats import Scores
 from jedp.runs import read_episodes
-from jedp.runs.convergence import detect_convergence, smooth
+from jedp.runs.convergence import smooth
+from jedp.runs.learning import Learning, learning, tail_mean
 
 Getter = Callable[[dict], dict]
 """One evaluation's metrics per method, from one seed's results (``table1``, ``table2(c)``, ...)."""
-
-#: What each evaluation metric is a mean (or a count) over (``jedp.evaluate.metrics.summarize``): all
-#: episodes, the successful ones, or a sum over targets. It fixes each target's weight in the overall value.
-BASIS = {
-    **dict.fromkeys(("SR", "AE", "NS_all", "TL_all", "TL_decision_all"), "all"),
-    **dict.fromkeys(("NS", "TL", "TL_probe", "TL_decision"), "ok"),
-    **dict.fromkeys(("episodes", "distinct_episodes", "unstable"), "sum"),
-}
-
-
-def target_parts(metrics: dict, key: str) -> tuple[np.ndarray, np.ndarray] | None:
-    """Per target, the numerator and denominator of ``metrics[key]``: value = sum(num) / sum(den).
-
-    The denominator is what the metric averages over at that target (its episodes, or its successful
-    episodes; 1 / targets for a count), so the stratified bootstrap estimates the overall value itself.
-    None where the results hold no per-target metrics or the parts do not add up to the overall value
-    (results of older code); NaN parts where the overall value is NaN.
-    """
-    per_target, basis = metrics.get("per_target") or {}, BASIS.get(key)
-    total = metrics.get(key, float("nan"))
-    if not per_target or basis is None:
-        return None
-    rows = [per_target[t] for t in sorted(per_target, key=int)]
-    x = np.array([r.get(key, float("nan")) for r in rows], float)
-    episodes = np.array([r["episodes"] for r in rows], float)
-    if basis == "sum":
-        num, den = x, np.full(len(rows), 1.0 / len(rows))
-    else:
-        den = episodes if basis == "all" else np.round(np.array([r["SR"] for r in rows]) * episodes / 100.0)
-        num = np.where(den > 0, den * np.nan_to_num(x), 0.0)
-        num[(den > 0) & ~np.isfinite(x)] = float("nan")
-    if not np.isfinite(total):
-        return np.full(len(rows), float("nan")), den
-    if den.sum() <= 0 or not np.isclose(num.sum() / den.sum(), total, rtol=1e-9, atol=1e-9):
-        return None
-    return num, den
 
 
 def methods_in(results: dict) -> tuple[str, ...]:
@@ -82,19 +47,19 @@ def has_episodes(run_dir: str) -> bool:
     return (Path(run_dir) / "episodes.csv").exists()
 
 
-def converged_at(run_dir: str) -> int | None:
-    """Step at which the run's episode reward converged (``jedp.runs.convergence``), computed, not rewritten."""
-    steps, rewards = curve(run_dir, "reward")
-    return detect_convergence(steps, rewards).converged_at_step
+def run_learning(run_dir: str) -> Learning | None:
+    """The run's plateau, threshold and convergence steps on its training SR (``jedp.runs.learning``)."""
+    steps, success = curve(run_dir, "success")
+    return learning(steps, success)
 
 
-def ns_after(run: str, step: int | None) -> float:
-    """Mean episode length of the successful training episodes from ``step`` on."""
-    if step is None:
-        return float("nan")
-    rows = read_episodes(Path(run) / "episodes.csv")
-    ok = [r["length"] for r in rows if r["step"] >= step and r["success"] > 0]
-    return float(np.mean(ok)) if ok else float("nan")
+def ns_last(run_dir: str) -> float:
+    """Navigation steps at the end of training: the mean length of the successful episodes in the last
+    20 % of the steps (the window the plateau rule looks at)."""
+    rows = read_episodes(Path(run_dir) / "episodes.csv")
+    steps = np.array([r["step"] for r in rows], float)
+    lengths = np.array([r["length"] for r in rows], float)
+    return tail_mean(steps, lengths, np.array([r["success"] > 0 for r in rows], bool))
 
 
 def best_episode_length(run: str) -> float:
@@ -136,12 +101,10 @@ class StudyData:
     """Training-anatomy run folders per method (one per seed)."""
     vessel_runs: dict[str, list[str]]
     """Transfer-anatomy fine-tuning run folders per method."""
-    conv: dict[str, list]
-    """Steps to convergence (episode reward) per method."""
+    learning: dict[str, list[Learning | None]]
+    """Plateau, threshold and convergence steps of each training run's SR (None: no episode log kept)."""
     ns_after: dict[str, list[float]]
-    """Navigation steps after convergence per method."""
-    ratio: list[float]
-    """Convergence ratio PPO-RL / JEDP-RL per seed (empty unless both ran)."""
+    """Navigation steps at the end of training (successful episodes, last 20 % of the steps) per method."""
     best_len: dict[str, list[float]]
     """Best average episode length during fine-tuning per method."""
     zero_shot: dict[str, list[float]]
@@ -153,7 +116,7 @@ class StudyData:
 
     @property
     def n_seeds(self) -> int:
-        """Seeds in the results (the IQM columns and the verdicts' n < 5 rule depend on it)."""
+        """Seeds in the results."""
         return len(self.seeds)
 
     @property
@@ -171,39 +134,40 @@ class StudyData:
         """The Table II condition keys in the results."""
         return tuple(self.seeds[0]["table2"])
 
+    @property
+    def conv(self) -> dict[str, list[int | None]]:
+        """Steps to convergence (SR plateau, ``jedp.runs.learning``) per method; None: not at plateau."""
+        return {m: [lr.converged_at if lr else None for lr in runs] for m, runs in self.learning.items()}
+
+    def at_plateau(self, methods: tuple[str, ...]) -> bool:
+        """Whether every run of ``methods`` is at plateau (a run without an episode log is not)."""
+        return all(lr is not None and lr.at_plateau for m in methods for lr in self.learning[m])
+
     @classmethod
     def from_results(cls, results: dict, stored: dict[str, Any] | None = None) -> StudyData:
         """The numbers of ``results``; training numbers come from the run folders' ``episodes.csv``.
 
-        ``stored``: an earlier report's ``results.json``, whose training numbers stand in for run folders
-        that were not kept (a re-rendered report whose episode logs are gone keeps its numbers).
+        ``stored``: an earlier report's ``results.json``, whose best fine-tuning episode lengths stand in
+        for run folders that were not kept. The plateau and navigation-step numbers are computed from
+        episode logs only (older reports stored numbers of another definition): n/a without them.
         """
         seeds, methods, controllers = results["seeds"], methods_in(results), controllers_in(results)
         runs = {m: [s["runs"][m] for s in seeds] for m in methods}
         vruns = {m: [s["runs"][f"vessel_{m}"] for s in seeds] for m in methods}
 
-        def per_run(name: str, m: str, folders: list[str], compute: Callable[[int, str], Any]) -> list:
-            old = (stored or {}).get(name, {}).get(m)
-            return [compute(i, r) if has_episodes(r) or old is None else old[i] for i, r in enumerate(folders)]
+        def per_run(folders: list[str], compute: Callable[[str], Any], missing: Any, old: list | None = None) -> list:
+            return [
+                compute(r) if has_episodes(r) else missing if old is None else old[i] for i, r in enumerate(folders)
+            ]
 
-        conv = {m: per_run("convergence_steps", m, runs[m], lambda i, r: converged_at(r)) for m in methods}
-        ratio = []
-        if "ppo" in conv and "jedp" in conv:
-            ratio = [(cp / cj) if cp and cj else float("nan") for cp, cj in zip(conv["ppo"], conv["jedp"], strict=True)]
+        stored_len = (stored or {}).get("best_episode_length_vessel", {})
         return cls(
             seeds=seeds,
             runs=runs,
             vessel_runs=vruns,
-            conv=conv,
-            ns_after={
-                m: per_run("ns_after_convergence", m, runs[m], lambda i, r, m=m: ns_after(r, conv[m][i]))
-                for m in methods
-            },
-            ratio=ratio,
-            best_len={
-                m: per_run("best_episode_length_vessel", m, vruns[m], lambda i, r: best_episode_length(r))
-                for m in methods
-            },
+            learning={m: per_run(runs[m], run_learning, None) for m in methods},
+            ns_after={m: per_run(runs[m], ns_last, float("nan")) for m in methods},
+            best_len={m: per_run(vruns[m], best_episode_length, float("nan"), stored_len.get(m)) for m in methods},
             zero_shot={m: [s["vessel"][m]["zero_shot"]["SR"] for s in seeds] for m in methods},
             finetuned={m: [s["vessel"][m]["finetuned"]["SR"] for s in seeds] for m in methods},
             controllers=controllers,
@@ -225,39 +189,21 @@ class StudyData:
         return self.methods if evaluation in FINETUNED_ONLY else self.evaluated
 
     def scores(self, getter: Getter, m: str, k: str) -> Scores:
-        """Metric ``k`` of method ``m`` per seed, stratified by target where every seed's targets add up."""
-        totals = np.array(self.metric(getter, m, k), float)
-        key = "distinct_episodes" if k == "distinct" else k
-        parts = [target_parts(getter(s)[m], key) for s in self.seeds]
-        if parts and all(x is not None for x in parts) and len({len(x[0]) for x in parts}) == 1:
-            return Scores.by_target(np.array([x[0] for x in parts]), np.array([x[1] for x in parts]), totals)
-        return Scores.per_seed(totals)
+        """Metric ``k`` of method ``m``, one value per seed (the evaluation's episode-weighted value)."""
+        return Scores.per_seed(self.metric(getter, m, k))
 
     def diff_scores(self, getter: Getter, k: str, a: str = "jedp", b: str = "ppo") -> Scores:
-        """Method ``a`` minus method ``b`` for metric ``k``, paired by seed (stratified by target where both are)."""
+        """Method ``a`` minus method ``b`` for metric ``k``, paired by seed."""
         return self.scores(getter, a, k) - self.scores(getter, b, k)
 
-    def target_scores(self, getter: Getter, m: str, k: str) -> np.ndarray:
-        """Metric ``k`` per seed (rows) and target (columns), as rliable takes them for IQM and P(X > Y).
-
-        One column of per-seed values where the results hold no per-target metrics.
-        """
-        rows = []
-        for s in self.seeds:
-            per_target = getter(s)[m].get("per_target") or {}
-            rows.append([per_target[t].get(k, float("nan")) for t in sorted(per_target, key=int)])
-        if rows and rows[0] and len({len(r) for r in rows}) == 1:
-            return np.array(rows, float)
-        return np.array(self.metric(getter, m, k), float)[:, None]
-
-    @property
-    def stratified(self) -> bool:
-        """Whether every evaluation's SR is stratified by target (what the report's header says)."""
-        return all(self.scores(g, m, "SR").stratified for _, g in self.evaluations() for m in self.methods)
+    def pooled_table2(self, m: str, k: str) -> Scores:
+        """Metric ``k`` of ``m`` pooled over the Table II conditions: per seed, the mean over the conditions."""
+        per_condition = np.array([self.metric(table2(c), m, k) for c in self.conditions], float)
+        return Scores.per_seed(per_condition.mean(axis=0) if len(per_condition) else [])
 
     def metric(self, getter, m: str, k: str) -> list[float]:
         """Metric ``k`` of method ``m`` in the evaluation ``getter(seed_result)``, one value per seed."""
-        # Results written before a metric existed (TL_decision, distinct episodes) read as n/a.
+        # Results written before a metric existed (TL_decision, distinct episodes, AE_success) read as n/a.
         key = "distinct_episodes" if k == "distinct" else k
         return [getter(s)[m].get(key, float("nan")) for s in self.seeds]
 

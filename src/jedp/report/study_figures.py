@@ -15,9 +15,16 @@ from jedp.report.figures import annotate_bars, set_rate_ylim
 from jedp.report.stats import Interval, band, interval
 from jedp.report.study_data import StudyData, curve, vessel_finetuned, vessel_zero_shot
 from jedp.runs.convergence import smooth
+from jedp.runs.learning import THRESHOLDS, smooth_success
 
 #: Points of the common step grid the seeds' curves are interpolated to.
 GRID_POINTS = 200
+
+
+def smoothed(values: np.ndarray, key: str) -> np.ndarray:
+    """The success flag as the plateau rule smooths it (``jedp.runs.learning``); other keys over 5 % of the
+    episodes (at least 10)."""
+    return smooth_success(values)[0] if key == "success" else smooth(values, max(10, len(values) // 20))
 
 
 def seed_curves(runs: list[str], key: str) -> tuple[np.ndarray, np.ndarray] | None:
@@ -29,7 +36,7 @@ def seed_curves(runs: list[str], key: str) -> tuple[np.ndarray, np.ndarray] | No
     for run in runs:
         st, v = curve(run, key)
         if len(st):
-            curves.append((st, smooth(v, max(10, len(v) // 20))))
+            curves.append((st, smoothed(v, key)))
     if not curves:
         return None
     lo, hi = max(st.min() for st, _ in curves), min(st.max() for st, _ in curves)
@@ -40,10 +47,11 @@ def seed_curves(runs: list[str], key: str) -> tuple[np.ndarray, np.ndarray] | No
 
 
 def plot_curves(
-    ax, runs_by_method: dict[str, list[str]], key: str, ylabel: str, conv=None, *, rate: bool = False
+    ax, runs_by_method: dict[str, list[str]], key: str, ylabel: str, *, rate: bool = False, per_seed: bool = False
 ) -> None:
-    """Smoothed ``key`` against steps per method: the mean over seeds and, with >= 2 seeds, its 95 %
-    bootstrap band (``jedp.report.stats.band``); ``rate``: a 0-1 quantity. Labels and colours: the registry."""
+    """Smoothed ``key`` against steps per method: the mean over seeds and, with >= 2 seeds, its 95 % band over
+    seeds (``jedp.report.stats.band``); ``per_seed``: each seed's curve too, thin; ``rate``: a 0-1 quantity.
+    Labels and colours: the registry."""
     plotted: list[float] = []
     for m, runs in runs_by_method.items():
         method = get_method(m)
@@ -52,12 +60,13 @@ def plot_curves(
             continue
         grid, y = got
         mean, lo, hi = band(y)
-        plotted.append(float(mean.max() if hi is None else hi.max()))
-        ax.plot(grid, mean, color=method.color, label=method.label)
+        plotted.append(float(max(mean.max() if hi is None else hi.max(), y.max() if per_seed else -np.inf)))
+        ax.plot(grid, mean, color=method.color, label=method.label, lw=2)
         if lo is not None:
             ax.fill_between(grid, lo, hi, color=method.color, alpha=0.2, lw=0)
-        if conv and m in conv and conv[m] is not None:
-            ax.axvline(conv[m], color=method.color, ls="--", lw=1)
+        if per_seed and len(y) > 1:
+            for row in y:
+                ax.plot(grid, row, color=method.color, lw=0.6, alpha=0.5)
     if rate:
         set_rate_ylim(ax, plotted)
     ax.set_xlabel("environment steps")
@@ -95,14 +104,29 @@ def _bars(ax, x: np.ndarray, ivs: list[Interval], width: float, **kw) -> list[fl
     return means
 
 
+_THRESHOLD_MARKERS = dict(zip(THRESHOLDS, ("o", "^", "*"), strict=False))
+
+
 def fig3a(data: StudyData):
-    """Fig. 3a: training curves in the training anatomy, beside the training success rate."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    plot_curves(axes[0], data.runs, "reward", "episode reward (smoothed)", {m: data.conv[m][0] for m in data.methods})
-    bands = " (bands: 95 % CI over seeds)" if data.n_seeds > 1 else ""
-    axes[0].set_title(f"Fig. 3a: training in the stomach (dashed: convergence, seed 0){bands}", fontsize=10)
-    plot_curves(axes[1], data.runs, "success", "success rate (smoothed)", rate=True)
-    axes[1].set_title("training success rate")
+    """Fig. 3a: training SR per seed (thin), its mean and 95 % band over seeds, the SR thresholds (dotted)
+    and every seed's first step at each (markers), with the convergence steps of runs at plateau (ticks);
+    beside it the episode reward."""
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
+    ax = axes[0]
+    plot_curves(ax, data.runs, "success", "training success rate (smoothed)", rate=True, per_seed=True)
+    for t, marker in _THRESHOLD_MARKERS.items():
+        ax.axhline(t, color="gray", ls=":", lw=0.8)
+        for m in data.methods:
+            hits = [lr.reached[t] for lr in data.learning[m] if lr is not None and lr.reached[t] is not None]
+            ax.plot(hits, [t] * len(hits), marker, color=get_method(m).color, ms=6, mec="k", mew=0.5, ls="none")
+    for m in data.methods:
+        for step in (c for c in data.conv[m] if c is not None):
+            ax.axvline(step, color=get_method(m).color, ls="--", lw=0.8)
+    ax.set_title("Fig. 3a: training SR per seed; markers: first step at SR 0.5 / 0.8 / 0.9", fontsize=9)
+    plot_curves(axes[1], data.runs, "reward", "episode reward (smoothed)")
+    axes[1].set_title("episode reward", fontsize=9)
+    bands = "bands: 95 % interval over seeds; " if data.n_seeds > 1 else ""
+    fig.suptitle(f"Training in the stomach ({bands}dashed: convergence of runs at plateau)", fontsize=10)
     return fig
 
 
@@ -116,8 +140,8 @@ def fig3b(data: StudyData, paper: dict):
     theirs = [paper["ns_after_convergence"].get(m, float("nan")) for m in data.methods]
     ax.bar(x + 0.2, theirs, 0.4, label="paper", color="gray")
     _xticks(ax, x, labels)
-    ax.set_ylabel("navigation steps after convergence")
-    ax.set_title("Fig. 3b: NS after convergence")
+    ax.set_ylabel("NS, successful episodes, last 20 % of training")
+    ax.set_title("Fig. 3b: NS after convergence (ours: end of training)")
     ax.legend()
     return fig
 

@@ -16,6 +16,7 @@ from jedp.report.claims import comparisons as make_comparisons
 from jedp.report.html_page import write_html
 from jedp.report.markdown import markdown
 from jedp.report.paper import paper_values
+from jedp.report.revision import revised_note
 from jedp.report.study_data import StudyData
 from jedp.report.study_figures import write_figures
 from jedp.report.videos import record_videos
@@ -49,6 +50,9 @@ def render(
         write_figures(out, data, paper)
     claims = make_claims(data, paper)
     comparisons = make_comparisons(data)
+    note = revised_note(stored, claims, comparisons) if stored else None
+    if note:
+        info = {**info, "revised": note}
     md = markdown(out, data, paper, claims, videos, info, comparisons)
     (out / "report.md").write_text("\n".join(md))
     write_html(out, md)
@@ -58,9 +62,10 @@ def render(
         # with its CI sits beside them, by claim.
         "claims": [{"claim": c.claim, "paper": c.paper, "ours": c.ours, "verdict": c.verdict} for c in claims],
         "claims_tested": {c.claim: c.tested for c in claims},
+        "claims_primary": [c.claim for c in claims if c.primary],
         "comparisons": [c._asdict() for c in comparisons],
         "convergence_steps": data.conv,
-        "convergence_ratio_ppo_over_jedp": data.ratio,
+        "learning": {m: [lr.to_dict() if lr else None for lr in runs] for m, runs in data.learning.items()},
         "ns_after_convergence": data.ns_after,
         "best_episode_length_vessel": data.best_len,
         "seeds": data.seeds,

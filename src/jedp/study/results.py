@@ -17,8 +17,8 @@ def collect_results(stages: Sequence[Stage], outputs: Mapping[str, Any]) -> dict
     (method -> metrics), ``table2`` (condition -> method -> metrics) and ``vessel`` (method -> zero-shot
     and fine-tuned metrics with their per-branch SR). A controller (``StudyConfig.controllers``) sits beside
     the methods in ``table1``, ``table2`` and ``vessel`` (zero-shot only) and has no ``runs``.
-    Each metrics dict carries the evaluation's ``per_target`` metrics too: the report's bootstrap over
-    seeds is stratified by target.
+    Each metrics dict carries the evaluation's ``per_target`` metrics too (for reading; the report's
+    statistics use one value per seed, never the targets within a seed).
     """
     table2 = {c.key for c in TABLE2}
     seeds: dict[int, dict[str, Any]] = {}
