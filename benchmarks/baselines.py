@@ -102,19 +102,23 @@ def setting_ablation_stages(config: StudyConfig, names: Sequence[str]) -> list[S
     return stages
 
 
+#: This script's grid in the study folder's ``state.json`` (``jedp status`` shows it beside the study's).
+BASELINES_GRID = "baselines"
+
+
 def run_stages(
     stages: list[Stage], config: StudyConfig, study_dir: Path, argv: list[str], executor: Executor | None = None
 ) -> dict[str, Any]:
     """Run (or reuse) ``stages`` in the study folder ``study_dir`` with ``executor`` (default: local, in order);
     return the evaluation results by stage key."""
-    study = Study(study_dir, config.settings())
-    adopt_cached_controllers(study, [s for s in stages if "controller" in s.params])
-    progress = Progress(sum(s.steps for s in stages), argv)
-    try:
-        outputs = (executor or LocalExecutor()).run(stages, StageRunner(study, progress))
-    finally:
-        progress.close()
-        study.save()
+    with Study(study_dir, config.settings(), grid=BASELINES_GRID) as study:  # the folder's lock, one writer
+        study.record_stages([s.key for s in stages])
+        adopt_cached_controllers(study, [s for s in stages if "controller" in s.params])
+        progress = Progress(sum(s.steps for s in stages), argv)
+        try:
+            outputs = (executor or LocalExecutor()).run(stages, StageRunner(study, progress))
+        finally:
+            progress.close()
     return {s.key: outputs[s.key] for s in stages if s.kind == EVALUATE}
 
 
@@ -205,7 +209,8 @@ def plan(args: argparse.Namespace) -> tuple[StudyConfig, list[Group], list[Stage
     return learners, groups, stages
 
 
-def main(argv: list[str] | None = None) -> int:
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The command line (``main``'s; ``scripts/record_grids.py`` plans a past call's stages from it too)."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--budget", default="quick", help="study budget (jedp.study.BUDGETS)")
     ap.add_argument("--seeds", type=int, default=3, help="training seeds of each learner (>= 3 for CIs)")
@@ -250,6 +255,11 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--controller-seeds must be >= 1, got {args.controller_seeds}")
     if args.with_study_seeds < 0:
         ap.error(f"--with-study-seeds must be >= 0, got {args.with_study_seeds}")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
     executor = RayExecutor(address=args.address) if args.executor == "ray" else LocalExecutor()
     cmd = ["python", "benchmarks/baselines.py", *(sys.argv[1:] if argv is None else argv)]
     t0 = time.time()

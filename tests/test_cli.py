@@ -44,9 +44,11 @@ def test_targets_regenerates_the_shipped_lists(tmp_path):
 
 def test_bad_input_gives_a_clear_error(tmp_path):
     proc = run("train", "--resume", str(tmp_path / "nothing"), check=False)
-    assert proc.returncode == 2 and "not a run folder" in proc.stderr
+    assert proc.returncode == 2 and "nothing: does not exist" in proc.stderr
+    proc = run("train", "--resume", str(tmp_path), check=False)
+    assert proc.returncode == 2 and "is not a run folder (no config.yaml)" in proc.stderr
     proc = run("rollout", "--young-modulus", "-5", "--out", str(tmp_path), check=False)
-    assert proc.returncode == 2 and "young_modulus" in proc.stderr
+    assert proc.returncode == 2 and "--young-modulus: must be > 0, got -5" in proc.stderr
     proc = run("train", "--method", "magic", check=False)
     assert proc.returncode != 0 and "invalid choice" in proc.stderr
 
@@ -136,8 +138,8 @@ BAD_INPUT = {
         "--features all",
     ),
     "rollout, negative episodes": (["rollout", "--episodes", "-5"], "-5"),
-    "rollout, negative modulus": (["rollout", "--young-modulus", "-5"], "young_modulus"),
-    "train, resume a non-run": (["train", "--resume", "{root}/nothing"], "not a run folder"),
+    "rollout, negative modulus": (["rollout", "--young-modulus", "-5"], "--young-modulus: must be > 0"),
+    "train, resume a missing folder": (["train", "--resume", "{root}/nothing"], "nothing: does not exist"),
     "train, unknown method": (["train", "--method", "magic"], "magic"),
 }
 

@@ -52,7 +52,7 @@ def test_markdown_has_a_table_per_seed_and_leaves_the_folder_as_it_was(tmp_path)
     before = (out / "state.json").read_bytes()
     text = status_markdown(out)
     assert (out / "state.json").read_bytes() == before
-    assert "## seed 0" in text and "## seed 1" in text and "15 min of study time over 2 session(s)" in text
+    assert "## seed 0" in text and "## seed 1" in text and "15.0 min of study time over 2 session(s)" in text
     seed0 = text.split("## seed 1")[0].splitlines()
     rows = {line.split("|")[1].strip(): line for line in seed0 if line.startswith("| ")}
     assert "| 75.0 |" in rows["ppo"] and "1,024 / " in rows["jedp"]
@@ -105,3 +105,29 @@ def test_the_cost_section_adds_up_the_cpu_work_and_its_floor(tmp_path):
     assert set(rows) == {"stage", "stomach_ppo_s0", "table1_ppo_s0"}
     assert "| 5.0 | 9.0 | 1.80 |" in rows["stomach_ppo_s0"] and "| 2.0 | 1.0 | 0.50 |" in rows["table1_ppo_s0"]
     assert "**10.0 core-min**; on 2 CPU(s) no schedule runs them in under 5.0 min" in text
+
+
+def test_status_names_every_grid_with_its_own_sessions_and_the_report(tmp_path):
+    """A folder that also holds the baselines' grid: each grid is named with its settings, completion and its
+    own sessions' time; the study grid is the one shown; the report's settings and time are printed beside."""
+    out, config = _study(tmp_path)
+    state = read_state(out)
+    baselines = StudyConfig("smoke", 1, ("ppo", "framestack-ppo"), *V0_ENVS)
+    state["settings"] = baselines.settings()  # the last writer's, as before grids were recorded
+    state["grids"] = {
+        "baselines": {"settings": baselines.settings(), "sessions": ["session_2"], "stages": ["table1_ppo_s0", "x"]},
+        "study": {"settings": config.settings(), "sessions": ["session_1"]},
+    }
+    (out / "state.json").write_text(json.dumps(state))
+    _write(
+        out / "results.json",
+        {"info": {"budget": "smoke", "seeds": 2, "methods": ["ppo", "jedp"], "wall_s_total": 540.0}},
+    )
+    text = status_markdown(out)
+    assert text.startswith(f"# {out}: smoke budget, 2 seed(s)")  # the study grid, not the last writer's
+    lines = text.splitlines()
+    study = next(line for line in lines if line.startswith("- `study`"))
+    base = next(line for line in lines if line.startswith("- `baselines`"))
+    assert "2 seed(s), ppo jedp:" in study and "10.0 min of study time over 1 session(s)" in study
+    assert "1 of 2 stages done" in base and "5.0 min of study time over 1 session(s)" in base
+    assert "- report.md: written for smoke budget, 2 seed(s), ppo jedp, at 9.0 min" in text

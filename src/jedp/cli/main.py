@@ -43,21 +43,69 @@ def _check_env(env_id: str) -> str:
     return check_env_id(env_id)
 
 
+class Range:
+    """An argparse ``type`` for a number in a range: the check and its text for ``--help`` in one place.
+
+    ``lo`` / ``hi`` are inclusive bounds, ``above`` / ``below`` exclusive ones; a value outside gives
+    argparse's one-line error (exit 2) naming the flag and the range.
+    """
+
+    def __init__(self, kind: type, lo=None, hi=None, *, above=None, below=None) -> None:
+        self.kind, self.lo, self.hi, self.above, self.below = kind, lo, hi, above, below
+        self.__name__ = kind.__name__  # argparse names the type in "invalid int value" errors
+
+    @property
+    def text(self) -> str:
+        parts = [
+            f">= {self.lo:g}" if self.lo is not None else "",
+            f"> {self.above:g}" if self.above is not None else "",
+        ]
+        parts += [
+            f"<= {self.hi:g}" if self.hi is not None else "",
+            f"< {self.below:g}" if self.below is not None else "",
+        ]
+        return ", ".join(p for p in parts if p)
+
+    def __call__(self, raw: str):
+        value = self.kind(raw)
+        ok = (
+            (self.lo is None or value >= self.lo)
+            and (self.hi is None or value <= self.hi)
+            and (self.above is None or value > self.above)
+            and (self.below is None or value < self.below)
+            and (self.kind is not float or value == value)  # NaN
+        )
+        if not ok:
+            raise argparse.ArgumentTypeError(f"must be {self.text}, got {raw}")
+        return value
+
+
+def _number(p: argparse.ArgumentParser, flag: str, check: Range, help: str, **kw) -> None:
+    """``p.add_argument`` for a numeric flag: its range checked on parsing and written into its help."""
+    p.add_argument(flag, type=check, help=f"{help} [{check.text}]", **kw)
+
+
+POSITIVE_INT = Range(int, 1)
+SEED = Range(int, 0, 2**32 - 1)
+
+
 def _add_env_args(p: argparse.ArgumentParser, target_default: str | None = None) -> None:
     from jedp.anatomies import ANATOMIES
 
     ids = ", ".join(e.env_id for e in ANATOMIES.values())
     p.add_argument("--env", default=DEFAULT_ENV, help=f"registered env id ({ids})")
-    p.add_argument("--young-modulus", type=float, default=None, help="robot Young's modulus in Pa (default 15000)")
-    p.add_argument("--poisson-ratio", type=float, default=None, help="robot Poisson ratio (default 0.3)")
-    p.add_argument("--peristalsis-scale", type=float, default=None, help="anatomy motion scale (2 = doubled)")
-    p.add_argument(
+    positive = Range(float, above=0)
+    _number(p, "--young-modulus", positive, "robot Young's modulus in Pa (default 15000)", default=None)
+    _number(p, "--poisson-ratio", Range(float, 0, below=0.5), "robot Poisson ratio (default 0.3)", default=None)
+    _number(p, "--peristalsis-scale", Range(float, 0), "anatomy motion scale (2 = doubled)", default=None)
+    _number(
+        p,
         "--tissue-young-modulus",
-        type=float,
-        default=None,
-        help="anatomy wall Young's modulus in Pa (defaults: "
+        positive,
+        "anatomy wall Young's modulus in Pa (defaults: "
         + ", ".join(f"{n} {e.tissue_young_modulus:g}" for n, e in ANATOMIES.items() if e.tissue_young_modulus)
         + ")",
+        default=None,
     )
     p.add_argument("--target-list", default=target_default, choices=["A", "B"], help="target list")
 
@@ -123,7 +171,7 @@ def cmd_train(args) -> int:
     if args.resume:
         run = train(TrainConfig(), resume=args.resume, progress_bar=not args.no_progress, total_steps=args.steps)
     else:
-        kw = {"n_envs": args.n_envs} if args.n_envs else {}
+        kw = {"n_envs": args.n_envs} if args.n_envs is not None else {}
         cfg = TrainConfig(
             method=args.method,
             env_id=args.env,
@@ -148,8 +196,10 @@ def cmd_train(args) -> int:
         )
         run = train(cfg, progress_bar=not args.no_progress)
     print(f"run folder: {run}")
-    conv = json.loads((run / "convergence.json").read_text())["episode_reward"]
-    summary = json.loads((run / "summary.json").read_text())
+    from jedp.runs.folder import read_json
+
+    conv = read_json(run / "convergence.json")["episode_reward"]
+    summary = read_json(run / "summary.json")
     print(
         f"steps {summary['num_timesteps']}, {summary['steps_per_s_this_session']} steps/s, "
         f"converged (episode reward) at step {conv['converged_at_step']}"
@@ -284,14 +334,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="a registered controller (jedp.controllers): jacobian = resolved-rate control on a Jacobian "
         "re-estimated every step, fixed-jacobian = one Jacobian per episode, random = uniform actions",
     )
-    r.add_argument("--episodes", type=int, default=4, help="episodes to run (targets taken in turn)")
-    r.add_argument("--seed", type=int, default=0, help="seed of the first reset and of the random policy")
+    _number(r, "--episodes", POSITIVE_INT, "episodes to run (targets taken in turn)", default=4)
+    _number(r, "--seed", SEED, "seed of the first reset and of the random policy", default=0)
     r.add_argument("--out", default="reports/rollout", help="folder for rollout.png and rollout.json")
     r.set_defaults(fn=cmd_rollout)
 
     t = add("targets", help="regenerate targetlist_A / targetlist_B by driving the simulator")
     t.add_argument("--anatomy", choices=[*ANATOMIES, "all"], default="all", help="which target lists")
-    t.add_argument("--seed", type=int, default=20250101, help="seed of the scripted actuations")
+    _number(t, "--seed", SEED, "seed of the scripted actuations", default=20250101)
     t.add_argument("--out", default=None, help="folder (default: the package's data/targets)")
     t.set_defaults(fn=cmd_targets)
 
@@ -307,14 +357,16 @@ def build_parser() -> argparse.ArgumentParser:
         + "; ".join(f"{m.name} = {m.summary or m.label}" for m in METHODS.values())
         + ". The JEDP flags below apply to every jedp* method",
     )
-    tr.add_argument(
+    _number(
+        tr,
         "--steps",
-        type=int,
+        POSITIVE_INT,
+        "total env steps, at least one rollout (n_envs x n_steps) (default 100000; with --resume: the run's own "
+        "total unless given)",
         default=None,
-        help="total env steps (default 100000; with --resume: the run's own total unless given)",
     )
-    tr.add_argument("--seed", type=int, default=0, help="seed of PPO and of the envs (env i gets seed + i)")
-    tr.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: CPU count)")
+    _number(tr, "--seed", SEED, "seed of PPO and of the envs (env i gets seed + i)", default=0)
+    _number(tr, "--n-envs", POSITIVE_INT, "parallel envs (default: CPU count)", default=None)
     tr.add_argument(
         "--vec-env",
         choices=["auto", "thread", "subproc", "dummy"],
@@ -332,19 +384,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument("--out", default="runs", help="parent folder of the run folder")
     tr.add_argument("--hyperparams", default=None, help="rl-zoo3-style YAML (default: jedp/data/ppo.yml)")
-    tr.add_argument(
-        "--checkpoint-every", type=int, default=20_000, help="env steps between checkpoints (taken after an update)"
+    _number(
+        tr, "--checkpoint-every", POSITIVE_INT, "env steps between checkpoints (taken after an update)", default=20_000
     )
-    tr.add_argument(
+    _number(
+        tr,
         "--checkpoint-every-s",
-        type=float,
+        Range(float, above=0),
+        "wall-clock seconds between checkpoints, whichever comes first (SIGINT/SIGTERM also checkpoint)",
         default=120.0,
-        help="wall-clock seconds between checkpoints, whichever comes first (SIGINT/SIGTERM also checkpoint)",
     )
     tr.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue an interrupted run")
     tr.add_argument("--finetune", default=None, metavar="RUN_DIR", help="start from a trained run's final model")
-    tr.add_argument("--delta", type=float, default=DEFAULT_DELTA, help="exploratory move size (JEDP)")
-    tr.add_argument("--ridge", type=float, default=DEFAULT_RIDGE, help="ridge lambda (JEDP)")
+    _number(tr, "--delta", Range(float, above=0), "exploratory move size (JEDP)", default=DEFAULT_DELTA)
+    _number(tr, "--ridge", Range(float, 0), "ridge lambda (JEDP)", default=DEFAULT_RIDGE)
     tr.add_argument(
         "--jacobian-mode",
         choices=["physical", "snapshot"],
@@ -357,12 +410,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="all",
         help="J over every observation entry (15, or 18 for jedp-absolute) or the tip position only",
     )
-    tr.add_argument(
+    _number(
+        tr,
         "--threshold-mm",
-        type=float,
-        default=None,
-        help="jedp-adaptive: re-probe when J's prediction of the last step's tip motion misses by at least this "
+        Range(float, 0),
+        "jedp-adaptive: re-probe when J's prediction of the last step's tip motion misses by at least this "
         f"many mm, else update J by Broyden's rule (default {DEFAULT_THRESHOLD_MM}; 0 probes every step)",
+        default=None,
     )
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.set_defaults(fn=cmd_train)
@@ -374,8 +428,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_env_args(e)
     e.set_defaults(env=None)
-    e.add_argument("--steps", type=int, default=10_000, help="RL steps of the acquisition sequence")
-    e.add_argument("--seed", type=int, default=0, help="seed of the first reset")
+    _number(e, "--steps", POSITIVE_INT, "RL steps of the acquisition sequence", default=10_000)
+    _number(e, "--seed", SEED, "seed of the first reset", default=0)
     e.add_argument("--out", default=None, help="JSON path (default: RUN_DIR/eval/...)")
     e.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     e.set_defaults(fn=cmd_evaluate)
@@ -391,17 +445,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="step counts: smoke (a few minutes, checks the pipeline), quick (about 75 min on v1 here, 30 on v0), "
         "paper (the paper's)",
     )
-    rp.add_argument(
+    _number(
+        rp,
         "--seeds",
-        type=int,
+        POSITIVE_INT,
+        "trainings per method, the statistical unit: >= 2 adds intervals, >= 7 lets a primary claim pass Holm",
         default=1,
-        help="trainings per method, the statistical unit: >= 2 adds intervals, >= 7 lets a primary claim pass Holm",
     )
-    rp.add_argument(
+    _number(
+        rp,
         "--n-envs",
-        type=int,
+        POSITIVE_INT,
+        "envs per training, pinned so that results do not depend on the machine",
         default=2,
-        help="envs per training, pinned so that results do not depend on the machine (default 2)",
     )
     rp.add_argument(
         "--rollout",
@@ -441,7 +497,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     st = add("status", help="what a study folder holds: every stage done, part-done or not started, SR per seed")
     st.add_argument("out", nargs="?", default="reports/study", help="a jedp reproduce --out folder (read only)")
-    st.add_argument("--seeds", type=int, default=None, help="seeds to show (default: the folder's own settings)")
+    _number(st, "--seeds", POSITIVE_INT, "seeds to show (default: the folder's own settings)", default=None)
     st.add_argument(
         "--methods",
         nargs="+",
@@ -451,6 +507,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     st.set_defaults(fn=cmd_status)
     return p
+
+
+def error_line(exc: BaseException) -> str:
+    """One line in the style ``<what>: <why>`` for the errors the CLI turns into exit 2."""
+    if isinstance(exc, KeyError):  # str(KeyError) is the bare quoted key; say what it is
+        return f"missing key {exc}"
+    if isinstance(exc, OSError) and exc.filename and exc.strerror:  # e.g. [Errno 13] Permission denied: 'x'
+        return f"{exc.filename}: {exc.strerror.lower()}"
+    first = str(exc).strip().splitlines()
+    return first[0] if first else type(exc).__name__
 
 
 class Terminated(KeyboardInterrupt):
@@ -500,9 +566,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, OSError, KeyError) as exc:
         if os.environ.get("JEDP_DEBUG"):
             raise
-        # str(KeyError) is the bare quoted key; say what it is.
-        msg = f"missing key {exc}" if isinstance(exc, KeyError) else str(exc)
-        print(f"jedp {args.command}: error: {msg}", file=sys.stderr)
+        print(f"jedp {args.command}: error: {error_line(exc)}", file=sys.stderr)
         return 2
 
 

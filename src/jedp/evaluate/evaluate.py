@@ -16,6 +16,7 @@ from jedp.evaluate.metrics import DISTINCT_TIP_MM, per_branch, per_target, summa
 from jedp.evaluate.rollout import Policy, run_sequence
 from jedp.methods import get_method
 from jedp.runs import folder
+from jedp.runs.config import check_steps
 
 
 class TrainedPolicy:
@@ -26,9 +27,7 @@ class TrainedPolicy:
     """
 
     def __init__(self, run_dir: str | Path) -> None:
-        self.run_dir = Path(run_dir)
-        if not (self.run_dir / "model.zip").exists():
-            raise FileNotFoundError(f"{self.run_dir} has no model.zip (not a finished training run)")
+        self.run_dir = folder.check_trained_run(run_dir)
         method = folder.load_run_config(self.run_dir).method
         self.recurrent = get_method(method).recurrent
         self.model = folder.load_model(self.run_dir, method)
@@ -167,8 +166,7 @@ def evaluate_run(
     on_step=None,
 ) -> dict[str, Any]:
     """Evaluate ``run_dir``'s final policy; write and return the JSON result."""
-    if total_steps <= 0:
-        raise ValueError(f"--steps must be > 0, got {total_steps}")
+    check_steps(total_steps)
     policy = TrainedPolicy(run_dir)
     conditions = _conditions(young_modulus, peristalsis_scale, tissue_young_modulus)
     env, meta = make_eval_env(run_dir, env_id, target_list=target_list, **conditions)
@@ -217,8 +215,7 @@ def evaluate_controller(
     import jedp  # noqa: F401
     from jedp.controllers import make_controller
 
-    if total_steps <= 0:
-        raise ValueError(f"--steps must be > 0, got {total_steps}")
+    check_steps(total_steps)
     conditions = _conditions(young_modulus, peristalsis_scale, tissue_young_modulus)
     kwargs = {k: v for k, v in conditions.items() if v is not None}
     env = gym.make(env_id, target_list=target_list, **kwargs)

@@ -93,13 +93,8 @@ class Method:
         return getattr(importlib.import_module(module), name)
 
     def load(self, path, **kwargs):
-        """The algorithm's ``load`` on CPU, with a one-line error for a truncated or corrupt file."""
-        import zipfile
-
-        try:
-            return self.algorithm_class().load(path, device="cpu", **kwargs)
-        except (zipfile.BadZipFile, EOFError, KeyError, RuntimeError) as exc:
-            raise ValueError(f"{path} is truncated or corrupt ({type(exc).__name__}: {exc})") from None
+        """The algorithm's ``load`` on CPU (``jedp.runs.load_model`` guards it against corrupt files)."""
+        return self.algorithm_class().load(path, device="cpu", **kwargs)
 
 
 METHODS: dict[str, Method] = {}

@@ -30,10 +30,11 @@ from typing import Any
 from jedp.evaluate.metrics import Episode, summarize
 from jedp.report.study_data import has_episodes, methods_in
 from jedp.report.study_report import render
+from jedp.runs.folder import read_json
 
 
 def _load_evals(folder: Path) -> list[dict[str, Any]]:
-    return [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))] if folder.is_dir() else []
+    return [read_json(p, "evaluation") for p in sorted(folder.glob("*.json"))] if folder.is_dir() else []
 
 
 def _key(metrics: dict) -> str:
@@ -125,7 +126,7 @@ def rerender(folder: str | Path, *, figures: bool | None = None) -> Path:
     ``figures``: redraw the figures (default: where every run folder still holds its episode log).
     """
     folder = Path(folder)
-    stored = json.loads((folder / "results.json").read_text())
+    stored = read_json(folder / "results.json", "study results")
     results, envs = _localize({"seeds": stored["seeds"]}, folder, _load_evals(folder / "evals"))
     runs = [r for s in results["seeds"] for r in s["runs"].values()]
     if figures is None:

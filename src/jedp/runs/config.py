@@ -13,6 +13,13 @@ VEC_ENVS = ("auto", "thread", "subproc", "dummy")
 ROLLOUTS = ("lockstep", "async")
 
 
+def check_steps(steps: int) -> int:
+    """The one rule and wording for a step count (``--steps`` of train and evaluate, ``TrainConfig.steps``)."""
+    if not isinstance(steps, int | float) or steps != steps or steps < 1:
+        raise ValueError(f"--steps must be >= 1, got {steps}")
+    return int(steps)
+
+
 def default_jacobian_settings() -> dict[str, Any]:
     return {"delta": DEFAULT_DELTA, "ridge": DEFAULT_RIDGE, "mode": "physical"}
 
@@ -63,8 +70,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.method not in method_names():
             raise ValueError(f"method must be one of {method_names()}, got {self.method!r}")
-        if self.steps <= 0:
-            raise ValueError(f"steps must be > 0, got {self.steps}")
+        check_steps(self.steps)
         if self.n_envs < 1:
             raise ValueError(f"n_envs must be >= 1, got {self.n_envs}")
         if not self.checkpoint_every_s > 0:

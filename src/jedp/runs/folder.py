@@ -16,6 +16,7 @@ A run folder ``runs/{env}__{method}__{seed}__{time}/`` holds:
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -25,6 +26,8 @@ import platform
 import shlex
 import sys
 import time
+import zipfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -38,14 +41,55 @@ EPISODE_FIELDS = ("step", "episode", "reward", "length", "success", "path_mm", "
 
 
 # ---------------------------------------------------------------------------------------------- files
-def write_atomic(path: Path, data: str | bytes) -> None:
-    """Write ``data`` (text or bytes) so that a kill leaves either the old file or the new one, never half."""
+def write_atomic(path: str | Path, data: str | bytes) -> None:
+    """Write ``data`` (text or bytes) so that a kill, a full disk or a read-only folder leaves either the old
+    file or the new one, never half: a temp file beside it, fsync, rename. A failed write removes the temp
+    file and raises ``OSError`` naming the file."""
+    path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
-    if isinstance(data, bytes):
-        tmp.write_bytes(data)
-    else:
-        tmp.write_text(data)
-    os.replace(tmp, path)
+    raw = data if isinstance(data, bytes) else data.encode()
+    try:
+        with tmp.open("wb") as fh:
+            fh.write(raw)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OSError(exc.errno, f"{path}: cannot be written ({exc.strerror or exc})") from None
+
+
+def _read_text(path: Path, what: str) -> str:
+    try:
+        return path.read_text()
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: does not exist ({what})") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        why = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise ValueError(f"{path}: {what} that cannot be read ({why})") from None
+
+
+def read_json(path: str | Path, what: str = "file") -> Any:
+    """A JSON file's content; one-line errors naming the file (and ``what`` it should be, e.g. "study
+    state") for a missing, unreadable or corrupt one."""
+    path = Path(path)
+    text = _read_text(path, what)
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: corrupt {what}, not valid JSON ({exc.msg} at line {exc.lineno})") from None
+
+
+def read_yaml(path: str | Path, what: str = "file") -> Any:
+    """A YAML file's content; one-line errors naming the file (and ``what`` it should be) for a missing,
+    unreadable or corrupt one."""
+    path = Path(path)
+    text = _read_text(path, what)
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(f"{path}: corrupt {what}, not valid YAML ({first})") from None
 
 
 def run_name(cfg: TrainConfig) -> str:
@@ -96,25 +140,52 @@ def create_run_dir(cfg: TrainConfig, hyperparams: dict, argv: list[str] | None) 
     return run_dir
 
 
-def load_run_config(run_dir: str | Path) -> TrainConfig:
-    path = Path(run_dir) / "config.yaml"
+def check_run_folder(run_dir: str | Path) -> Path:
+    """``run_dir`` as a path, with a one-line error when it does not exist or is not a folder."""
+    run_dir = Path(run_dir)
+    if not run_dir.exists():
+        raise FileNotFoundError(f"{run_dir}: does not exist (give a training run folder)")
+    if not run_dir.is_dir():
+        raise ValueError(f"{run_dir}: is not a folder (give a training run folder)")
+    return run_dir
+
+
+def check_trained_run(run_dir: str | Path, model: str = "model.zip") -> Path:
+    """A finished training run's folder, with a one-line error where it is missing, not a folder or has no model."""
+    run_dir = check_run_folder(run_dir)
+    if not (run_dir / model).is_file():
+        raise FileNotFoundError(f"{run_dir}: has no {model} (not a finished training run)")
+    return run_dir
+
+
+def _run_config_raw(run_dir: str | Path) -> dict[str, Any]:
+    path = check_run_folder(run_dir) / "config.yaml"
     if not path.is_file():
-        raise FileNotFoundError(f"{run_dir} is not a run folder (no config.yaml)")
-    raw = yaml.safe_load(path.read_text())
+        raise FileNotFoundError(f"{run_dir}: is not a run folder (no config.yaml)")
+    raw = read_yaml(path, "run config")
+    if not isinstance(raw, dict) or not isinstance(raw.get("train"), dict):
+        raise ValueError(f"{path}: not a run config (no 'train' section)")
+    return raw
+
+
+def load_run_config(run_dir: str | Path) -> TrainConfig:
+    raw = _run_config_raw(run_dir)
     names = {f.name for f in dataclasses.fields(TrainConfig)}
-    return TrainConfig(**{k: v for k, v in raw["train"].items() if k in names})
+    try:
+        return TrainConfig(**{k: v for k, v in raw["train"].items() if k in names})
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{Path(run_dir) / 'config.yaml'}: {exc}") from None
 
 
 def update_config_steps(run_dir: Path, steps: int) -> None:
-    path = run_dir / "config.yaml"
-    raw = yaml.safe_load(path.read_text())
+    raw = _run_config_raw(run_dir)
     raw["train"]["steps"] = steps
-    write_atomic(path, yaml.safe_dump(raw, sort_keys=False))
+    write_atomic(Path(run_dir) / "config.yaml", yaml.safe_dump(raw, sort_keys=False))
 
 
 def read_summary(run_dir: Path) -> dict[str, Any]:
     path = Path(run_dir) / "summary.json"
-    return json.loads(path.read_text()) if path.exists() else {}
+    return read_json(path, "run summary") if path.exists() else {}
 
 
 def jsonable(obj: Any) -> Any:
@@ -191,7 +262,7 @@ def write_convergence(run_dir: Path) -> dict:
             steps, np.array([r["success"] for r in rows]), metric="success_rate"
         ).to_dict(),
     }
-    (Path(run_dir) / "convergence.json").write_text(json.dumps(out, indent=1))
+    write_atomic(Path(run_dir) / "convergence.json", json.dumps(out, indent=1))
     return out
 
 
@@ -200,7 +271,9 @@ def latest_checkpoint(run_dir: Path) -> tuple[Path, dict] | None:
     pointer = Path(run_dir) / "checkpoints" / "latest.json"
     if not pointer.exists():
         return None
-    meta = json.loads(pointer.read_text())
+    meta = read_json(pointer, "checkpoint pointer")
+    if not isinstance(meta, dict) or "checkpoint" not in meta:
+        raise ValueError(f"{pointer}: not a checkpoint pointer (no 'checkpoint' entry)")
     return pointer.parent / meta["checkpoint"], meta
 
 
@@ -240,8 +313,8 @@ def load_vecnormalize(path: Path, venv):
 
     try:
         return VecNormalize.load(str(path), venv)
-    except (pickle.UnpicklingError, EOFError, AttributeError, ValueError, TypeError) as exc:
-        raise ValueError(f"{path} is truncated or corrupt ({type(exc).__name__}: {exc})") from None
+    except Exception as exc:  # unpickling corrupt bytes can raise almost anything
+        raise ValueError(f"{path}: truncated or corrupt ({one_line(exc)})") from None
 
 
 def load_normalization(path: Path):
@@ -251,15 +324,50 @@ def load_normalization(path: Path):
     try:
         with path.open("rb") as fh:
             return pickle.load(fh)
-    except (pickle.UnpicklingError, EOFError, AttributeError, ValueError) as exc:
-        raise ValueError(f"{path} is truncated or corrupt ({type(exc).__name__}: {exc})") from None
+    except Exception as exc:  # unpickling corrupt bytes can raise almost anything
+        raise ValueError(f"{path}: truncated or corrupt ({one_line(exc)})") from None
+
+
+def one_line(exc: BaseException) -> str:
+    """An exception as one short line: its type and the first line of its message."""
+    first = next((line.strip() for line in str(exc).splitlines() if line.strip()), "")
+    first = first.removeprefix("Error: ").removeprefix("error: ")
+    return f"{type(exc).__name__}: {first[:200]}" if first else type(exc).__name__
 
 
 def load_model(run_dir: Path, method: str | None = None, path: Path | None = None, **kwargs):
-    """A run's saved model (``model.zip`` or ``path``), loaded with its method's algorithm."""
-    run_dir = Path(run_dir)
+    """A run's saved model (``model.zip`` or ``path``), loaded with its method's algorithm; a one-line error
+    naming the file for a missing folder or model, or a model that is truncated or corrupt."""
+    run_dir = check_run_folder(run_dir) if path else check_trained_run(run_dir)
     method = method or load_run_config(run_dir).method
     path = path or run_dir / "model.zip"
     if not path.exists():
-        raise FileNotFoundError(f"{run_dir} has no {path.name} (not a finished training run)")
-    return get_method(method).load(path, **kwargs)
+        raise FileNotFoundError(f"{path}: does not exist")
+    with _readable_model(path):
+        return get_method(method).load(path, **kwargs)
+
+
+def load_model_data(path: Path) -> dict[str, Any]:
+    """The saved model's data (spaces, hyperparameters) without building it, guarded as ``load_model``."""
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    with _readable_model(path):
+        return load_from_zip_file(path, device="cpu")[0]
+
+
+@contextlib.contextmanager
+def _readable_model(path: Path) -> Iterator[None]:
+    """Turn what SB3 and torch raise for a corrupt ``model.zip`` into one line naming it."""
+    try:
+        yield
+    except ValueError as exc:
+        if "zip-file" not in str(exc):
+            raise  # SB3's own checks (e.g. observation spaces that do not match) say what is wrong
+        raise ValueError(f"{path}: not a model (not a zip file)") from None
+    except pickle.UnpicklingError:
+        # torch's weights-only unpickler met something other than tensors (its message advises
+        # weights_only=False, which would run the file's code: not advice to pass on).
+        raise ValueError(f"{path}: corrupt model (its policy weights do not unpickle as plain tensors)") from None
+    except (zipfile.BadZipFile, EOFError, KeyError, RuntimeError, AttributeError) as exc:
+        # A zip whose members are cut or garbled: torch's zip reader and SB3's JSON parts raise their own kinds.
+        raise ValueError(f"{path}: truncated or corrupt model ({one_line(exc)})") from None

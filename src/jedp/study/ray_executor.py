@@ -188,24 +188,24 @@ def _run_in_worker(
     """Run ``stage`` with a ``StageRunner`` in a temporary folder; emit its progress and its artifacts."""
     with tempfile.TemporaryDirectory(prefix="jedp-stage-") as tmp:
         root = Path(tmp).resolve()
-        study = Study(root / "study", {})
-        kwargs = dict(stage.params)
-        for (name, dep), files in zip(stage.inputs.items(), inputs, strict=True):
-            kwargs[name] = str(files.unpack(root / "inputs" / dep))
-        if partial is not None:
-            run = partial.unpack(study.out / "runs")
-            relocate_run(run, study.out / "runs", kwargs.get("finetune_from"))
-            study.state["runs"][stage.key] = str(run)
-        progress = _TaskProgress(study, stage.key, emit, argv)
-        output = StageRunner(study, progress)(stage, kwargs)
-        progress.flush(snapshot=False)
-        cost = study.state["cost"].get(stage.key)  # measured here, where the stage ran (none if reused)
-        if cost is not None:
-            emit(("cost", cost))
-        if stage.kind == EVALUATE:
-            emit(("result", Path(output["json_path"]).read_bytes()))
-        else:
-            emit(("result", RunFiles.pack(Path(output))))
+        with Study(root / "study", {}) as study:
+            kwargs = dict(stage.params)
+            for (name, dep), files in zip(stage.inputs.items(), inputs, strict=True):
+                kwargs[name] = str(files.unpack(root / "inputs" / dep))
+            if partial is not None:
+                run = partial.unpack(study.out / "runs")
+                relocate_run(run, study.out / "runs", kwargs.get("finetune_from"))
+                study.state["runs"][stage.key] = str(run)
+            progress = _TaskProgress(study, stage.key, emit, argv)
+            output = StageRunner(study, progress)(stage, kwargs)
+            progress.flush(snapshot=False)
+            cost = study.state["cost"].get(stage.key)  # measured here, where the stage ran (none if reused)
+            if cost is not None:
+                emit(("cost", cost))
+            if stage.kind == EVALUATE:
+                emit(("result", Path(output["json_path"]).read_bytes()))
+            else:
+                emit(("result", RunFiles.pack(Path(output))))
 
 
 def stage_task(stage: Stage, partial: RunFiles | None, argv: list[str], *inputs: RunFiles) -> Iterator[Message]:

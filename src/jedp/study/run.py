@@ -41,9 +41,9 @@ def study_session(
     The session ends with the ``with`` block: its wall time in ``state.json`` includes what the caller does
     with the results (writing the report), while ``info["wall_s_total"]`` counts up to the last stage.
     """
-    study = Study(Path(out), config.settings())
-    try:
+    with Study(Path(out), config.settings()) as study:  # holds the folder's lock: one writer at a time
         stages = build_grid(config)
+        study.record_stages([s.key for s in stages])
         progress = Progress(sum(s.steps for s in stages), list(argv or sys.argv))
         try:
             outputs = (executor or LocalExecutor()).run(stages, StageRunner(study, progress))
@@ -52,8 +52,6 @@ def study_session(
         results = collect_results(stages, outputs)
         study.save()
         yield results, study_info(config, study.wall_s_total(), progress.argv)
-    finally:
-        study.save()
 
 
 def run_study(

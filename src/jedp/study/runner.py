@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Protocol
 
+from jedp.runs.folder import read_json
 from jedp.study.cost import StageCost, measured
 from jedp.study.stages import EVALUATE, Stage
 from jedp.study.state import Study
@@ -58,7 +58,7 @@ class StageRunner:
             if path is None or not Path(path).exists():
                 return None
             self.progress.advance_steps(stage.params["total_steps"])
-            return json.loads(Path(path).read_text())
+            return read_json(path, "evaluation")
         run = self.run_folder(stage.key)
         done = steps_done(run) if run is not None else 0
         if run is None or done < stage.params["steps"]:
@@ -127,4 +127,4 @@ class StageRunner:
 def steps_done(run: Path) -> int:
     """Env steps a run folder's finished session recorded (0 while it has no summary)."""
     summary = run / "summary.json"
-    return int(json.loads(summary.read_text())["num_timesteps"]) if summary.exists() else 0
+    return int(read_json(summary, "run summary")["num_timesteps"]) if summary.exists() else 0

@@ -7,19 +7,19 @@ finished evaluations show their SR. This is the per-seed table a long study is w
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from jedp.runs.folder import latest_checkpoint
+from jedp.runs.folder import latest_checkpoint, read_json
 from jedp.study.conditions import TABLE1, TABLE2
 from jedp.study.config import StudyConfig
 from jedp.study.grid import FINETUNED, ZERO_SHOT, build_grid
 from jedp.study.runner import steps_done
 from jedp.study.stages import EVALUATE, FINETUNE, TRAIN, Stage
+from jedp.study.state import STUDY_GRID, read_state_file
 
 DONE, PARTIAL, PENDING = "done", "partial", "pending"
 
@@ -60,17 +60,44 @@ def read_state(out: str | Path) -> dict[str, Any]:
     """``DIR/state.json``, read only; a clear error when ``out`` holds no study."""
     path = Path(out) / "state.json"
     if not path.exists():
-        raise ValueError(f"{out} holds no study (no state.json); give a jedp reproduce --out folder")
-    return json.loads(path.read_text())
+        raise ValueError(f"{out}: holds no study (no state.json); give a jedp reproduce --out folder")
+    return read_state_file(path)
+
+
+@dataclass(frozen=True)
+class Grid:
+    """One grid written into a study folder: ``jedp reproduce``'s (``study``) or another writer's."""
+
+    name: str
+    settings: dict[str, Any]
+    sessions: tuple[str, ...]
+    stages: tuple[str, ...] = ()
+    """The stage keys the grid's writer ran (none recorded: the study grid of its settings)."""
+
+
+def grids_of(state: dict[str, Any]) -> list[Grid]:
+    """The grids ``state.json`` records, the study's first; a folder from before grids were recorded has one,
+    the last writer's settings over every session."""
+    recorded = state.get("grids") or {}
+    if not recorded:
+        if not state.get("settings"):
+            return []
+        return [Grid("last writer", state["settings"], tuple(state.get("timing", {})))]
+    grids = [
+        Grid(n, g["settings"], tuple(g.get("sessions", ())), tuple(g.get("stages", ()))) for n, g in recorded.items()
+    ]
+    return sorted(grids, key=lambda g: g.name != STUDY_GRID)
 
 
 def config_of(state: dict[str, Any], seeds: int | None = None, names: Sequence[str] | None = None) -> StudyConfig:
-    """The study a folder's pinned settings describe, optionally for other seeds or methods and controllers."""
+    """The study a folder's settings describe (the study grid's, else the last writer's), optionally for other
+    seeds or methods and controllers."""
     from jedp.controllers import CONTROLLERS
 
-    if not state.get("settings"):
+    grids = grids_of(state)
+    if not grids:
         raise ValueError("state.json has no settings")
-    config = StudyConfig.from_settings(state["settings"])
+    config = StudyConfig.from_settings(grids[0].settings)
     if seeds:
         config = replace(config, seeds=seeds)
     if names:
@@ -96,7 +123,7 @@ def stage_state(out: Path, state: dict[str, Any], stage: Stage) -> StageState:
         path = _located(out, recorded, out / "evals" / f"{stage.key}.json")
         if not path.exists():
             return StageState(stage, PENDING)
-        overall = json.loads(path.read_text()).get("overall", {})
+        overall = read_json(path, "evaluation").get("overall", {})
         return StageState(stage, DONE, stage.steps, overall.get("SR"))
     recorded = state.get("runs", {}).get(stage.key)
     if recorded is None:
@@ -129,16 +156,12 @@ def status_markdown(out: str | Path, config: StudyConfig | None = None, rows: Se
     state = read_state(out)
     config = config or config_of(state)
     states = _stage_states(out, state, config)
-    counts = Counter(s.state for s in states)
-    total = sum(s.stage.steps for s in states)
-    done = sum(min(s.steps_done, s.stage.steps) for s in states)
-    minutes = sum(state.get("timing", {}).values()) / 60
     lines = [
         f"# {out}: {config.budget} budget, {config.seeds} seed(s), {config.train_env} -> {config.transfer_env}",
         "",
-        f"{counts[DONE]} of {len(states)} stages done, {counts[PARTIAL]} part-done; "
-        f"{done:,} of {total:,} env steps ({100 * done / max(total, 1):.0f} %); "
-        f"{minutes:.0f} min of study time over {len(state.get('timing', {}))} session(s).",
+        f"Shown: {_progress(states)}.",
+        *grid_lines(out, state),
+        "",
         "Evaluations show SR [%]; a part-done training its last checkpoint; · is not done yet.",
     ]
     by_cell = {(s.stage.seed, s.stage.method, s.stage.kind, s.stage.condition): s for s in states}
@@ -151,6 +174,59 @@ def status_markdown(out: str | Path, config: StudyConfig | None = None, rows: Se
             lines.append(f"| {name} | " + " | ".join(c.cell() if c else "–" for c in cells) + " |")
     lines += cost_lines([s.stage for s in states], state.get("cost", {}))
     return "\n".join(lines) + "\n"
+
+
+def _finished(out: Path, state: dict[str, Any], key: str) -> bool:
+    """Whether stage ``key`` is finished: its evaluation's JSON exists, or its run folder has a summary (written
+    when a training completes)."""
+    if key in state.get("evals", {}):
+        return _located(out, state["evals"][key], out / "evals" / f"{key}.json").exists()
+    run = state.get("runs", {}).get(key)
+    return run is not None and (_located(out, run, out / "runs" / Path(run).name) / "summary.json").exists()
+
+
+def _progress(states: Sequence[StageState]) -> str:
+    counts = Counter(s.state for s in states)
+    total = sum(s.stage.steps for s in states)
+    done = sum(min(s.steps_done, s.stage.steps) for s in states)
+    return (
+        f"{counts[DONE]} of {len(states)} stages done, {counts[PARTIAL]} part-done; "
+        f"{done:,} of {total:,} env steps ({100 * done / max(total, 1):.0f} %)"
+    )
+
+
+def _grid_text(config: StudyConfig) -> str:
+    rows = " ".join(config.methods) + (f" + controllers {' '.join(config.controllers)}" if config.controllers else "")
+    return f"{config.budget} budget, {config.seeds} seed(s), {rows}"
+
+
+def grid_lines(out: Path, state: dict[str, Any]) -> list[str]:
+    """A line per grid the folder holds (its settings, completion and its own sessions' time), then what the
+    folder's report (``results.json``) was written for, so the two can be set side by side."""
+    timing = state.get("timing", {})
+    lines = ["", "Grids in this folder (a session that ran two grids counts in both):"]
+    for grid in grids_of(state):
+        config = StudyConfig.from_settings(grid.settings)
+        minutes = sum(timing.get(k, 0.0) for k in grid.sessions) / 60
+        if grid.stages:
+            done = sum(_finished(out, state, key) for key in grid.stages)
+            progress = f"{done} of {len(grid.stages)} stages done"
+        else:
+            progress = _progress(_stage_states(out, state, config))
+        lines.append(
+            f"- `{grid.name}`: {_grid_text(config)}: {progress}; "
+            f"{minutes:.1f} min of study time over {len(grid.sessions)} session(s)."
+        )
+    results = out / "results.json"
+    if results.exists():
+        info = read_json(results, "study results").get("info", {})
+        controllers = f" + controllers {' '.join(info['controllers'])}" if info.get("controllers") else ""
+        lines.append(
+            f"- report.md: written for {info.get('budget')} budget, {info.get('seeds')} seed(s), "
+            f"{' '.join(info.get('methods', []))}{controllers}, at {info.get('wall_s_total', 0) / 60:.1f} min of "
+            "study time (to its last stage)."
+        )
+    return lines
 
 
 def cost_lines(stages: Sequence[Stage], costs: dict[str, dict[str, Any]]) -> list[str]:

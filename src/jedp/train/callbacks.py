@@ -14,7 +14,7 @@ from pathlib import Path
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-from jedp.runs.folder import EPISODE_FIELDS
+from jedp.runs.folder import EPISODE_FIELDS, write_atomic
 from jedp.train import resume_state
 
 __all__ = ["Checkpoint", "EpisodeLog", "StepHook", "StopRequest", "save_checkpoint"]
@@ -94,21 +94,28 @@ def save_checkpoint(model, run_dir: Path, *, episodes: int, wall_s: float, keep:
     step = int(model.num_timesteps)
     final = ck_root / f"ckpt_{step:010d}"
     tmp = ck_root / f".tmp_{step:010d}_{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    model.save(tmp / "model.zip")
-    venv = model.get_vec_normalize_env()
-    if venv is not None:
-        venv.save(str(tmp / "vecnormalize.pkl"))
-    resume_state.save(model, tmp / resume_state.RESUME_FILE)
     meta = {"num_timesteps": step, "episodes": episodes, "wall_s": round(wall_s, 2), "exact": True}
-    (tmp / "state.json").write_text(json.dumps(meta))
-    shutil.rmtree(final, ignore_errors=True)
-    os.replace(tmp, final)
-    pointer = ck_root / "latest.json"
-    ptmp = ck_root / ".latest.json.tmp"
-    ptmp.write_text(json.dumps({"checkpoint": final.name, **meta}))
-    os.replace(ptmp, pointer)
+    try:
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        model.save(tmp / "model.zip")
+        venv = model.get_vec_normalize_env()
+        if venv is not None:
+            venv.save(str(tmp / "vecnormalize.pkl"))
+        resume_state.save(model, tmp / resume_state.RESUME_FILE)
+        write_atomic(tmp / "state.json", json.dumps(meta))
+        if final.exists():  # the same step checkpointed again (a final checkpoint right after a periodic one)
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+    except OSError as exc:
+        # A full disk or a read-only folder: the half-written checkpoint goes, the previous one stays current.
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise OSError(
+            exc.errno,
+            f"{run_dir}: checkpoint at step {step} not written ({exc.strerror or exc}); "
+            "the previous checkpoint is kept",
+        ) from None
+    write_atomic(ck_root / "latest.json", json.dumps({"checkpoint": final.name, **meta}))
     for old in sorted(ck_root.glob("ckpt_*"))[:-keep]:
         shutil.rmtree(old, ignore_errors=True)
     return final

@@ -27,6 +27,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from jedp.runs.folder import one_line
+
 RESUME_FILE = "resume.pkl"
 
 
@@ -110,8 +112,8 @@ def restore(model, path: Path) -> bool:
     try:
         with path.open("rb") as fh:
             state = pickle.load(fh)
-    except (pickle.UnpicklingError, EOFError, AttributeError, ValueError) as exc:
-        raise ValueError(f"{path} is truncated or corrupt ({type(exc).__name__}: {exc})") from None
+    except Exception as exc:  # unpickling corrupt bytes can raise almost anything
+        raise ValueError(f"{path}: truncated or corrupt resume state ({one_line(exc)})") from None
     venv = model.get_env()
     if len(state["envs"]) != venv.num_envs:
         raise ValueError(f"{path} holds {len(state['envs'])} envs but the run has {venv.num_envs}")

@@ -20,7 +20,8 @@ import gymnasium as gym
 
 from jedp.methods import get_method
 from jedp.runs import folder
-from jedp.runs.config import TrainConfig
+from jedp.runs.config import TrainConfig, check_steps
+from jedp.runs.lock import FolderLock
 
 __all__ = [
     "TrainConfig",
@@ -87,10 +88,23 @@ def validate_new_run(cfg: TrainConfig) -> None:
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {cfg.out} is a file, not a folder")
     if cfg.finetune_from:
-        src = Path(cfg.finetune_from)
+        src = folder.check_trained_run(cfg.finetune_from)
         folder.check_finetune_compatible(src, folder.load_run_config(src), cfg)
-        if not (src / "model.zip").is_file():
-            raise FileNotFoundError(f"{src} has no model.zip (not a finished training run)")
+        folder.load_model_data(src / "model.zip")  # a corrupt source is refused before the new folder exists
+
+
+def fit_to_rollout(cfg: TrainConfig, hp: dict) -> TrainConfig:
+    """PPO always collects whole rollouts of n_envs x n_steps, so a total below one rollout trains one rollout
+    (the first ``--n-envs 0 --steps 16`` ran 1,024 steps while its bar read "1,024/16"): say so, and record
+    the steps that will run."""
+    rollout = cfg.n_envs * int(hp["ppo"].get("n_steps", 2048))
+    if cfg.steps >= rollout:
+        return cfg
+    print(
+        f"--steps {cfg.steps} is less than one rollout ({cfg.n_envs} envs x {rollout // cfg.n_envs} steps): "
+        f"training runs {rollout:,} steps"
+    )
+    return dataclasses.replace(cfg, steps=rollout)
 
 
 class TrainingInterrupted(KeyboardInterrupt):
@@ -148,13 +162,11 @@ def _with_rollout(model, cfg: TrainConfig):
 
 def _finetune_model(cfg: TrainConfig, hp: dict, venv, run_dir: Path) -> _Start:
     """The source run's final model and normalization, with a fresh step count and KL reference."""
-    from stable_baselines3.common.save_util import load_from_zip_file
-
     from jedp.train.adaptive_kl import AdaptiveKL
 
     src = Path(cfg.finetune_from)
     src_cfg = folder.load_run_config(src)
-    data, _, _ = load_from_zip_file(src / "model.zip", device="cpu")
+    data = folder.load_model_data(src / "model.zip")
     folder.check_observation_compatible(data["observation_space"].shape, venv.observation_space.shape, str(src))
     if (src / "vecnormalize.pkl").exists():
         venv = folder.load_vecnormalize(src / "vecnormalize.pkl", venv)
@@ -204,8 +216,7 @@ def _open_resume(resume: str | Path, total_steps: int | None) -> tuple[Path, Tra
     run_dir = Path(resume)
     cfg = folder.load_run_config(run_dir)
     if total_steps is not None and total_steps != cfg.steps:
-        if total_steps <= 0:
-            raise ValueError(f"--steps must be > 0, got {total_steps}")
+        check_steps(total_steps)
         cfg = dataclasses.replace(cfg, steps=int(total_steps))
         folder.update_config_steps(run_dir, cfg.steps)
     done = folder.read_summary(run_dir).get("num_timesteps")
@@ -227,10 +238,6 @@ def train(
     Returns the run folder. On SIGINT/SIGTERM it checkpoints after the current rollout's update and
     raises :class:`TrainingInterrupted`.
     """
-    from stable_baselines3.common.callbacks import CallbackList
-
-    from jedp.train.callbacks import Checkpoint, EpisodeLog, StepHook, StopRequest
-
     _configure_torch()
     if resume is not None:
         run_dir, cfg, complete = _open_resume(resume, total_steps)
@@ -240,8 +247,19 @@ def train(
         ckpt = folder.latest_checkpoint(run_dir)
     else:
         validate_new_run(cfg)
+        cfg = fit_to_rollout(cfg, method_hyperparams(cfg))
         run_dir = folder.create_run_dir(cfg, method_hyperparams(cfg), argv)
         ckpt = None
+    with FolderLock(run_dir):  # one writer per run folder: a second --resume of it is refused
+        return _train_in(run_dir, cfg, ckpt, resume, progress_bar, on_start, on_step)
+
+
+def _train_in(run_dir: Path, cfg: TrainConfig, ckpt, resume, progress_bar: bool, on_start, on_step) -> Path:
+    """``train``'s session in its (locked) run folder."""
+    from stable_baselines3.common.callbacks import CallbackList
+
+    from jedp.train.callbacks import Checkpoint, EpisodeLog, StepHook, StopRequest
+
     hp = method_hyperparams(cfg)
     if on_start is not None:
         on_start(run_dir)
