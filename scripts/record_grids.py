@@ -22,8 +22,12 @@ import shlex
 import sys
 from pathlib import Path
 
+from jedp.runs.lock import FolderLock
+from jedp.study import StudyConfig, build_grid
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
+import baselines  # noqa: E402  (benchmarks/baselines.py: its plan names the baselines' stages)
 
 
 def _start(session: str) -> int:
@@ -31,14 +35,16 @@ def _start(session: str) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import baselines  # benchmarks/baselines.py
-    from jedp.study import StudyConfig, build_grid
-
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("folder")
     ap.add_argument("--baselines", default=None, help="the benchmarks/baselines.py arguments, quoted")
     args = ap.parse_args(argv)
     folder = Path(args.folder)
+    with FolderLock(folder):  # a writer of state.json, like the study itself
+        return _record(folder, args, baselines, StudyConfig, build_grid)
+
+
+def _record(folder: Path, args: argparse.Namespace, baselines, StudyConfig, build_grid) -> int:
     state = json.loads((folder / "state.json").read_text())
     if state.get("grids"):
         print(f"{folder} already records its grids: nothing to do")

@@ -19,17 +19,23 @@ import json
 import shutil
 from pathlib import Path
 
+from jedp.runs.lock import LOCK_NAME, FolderLock
+
 _FINISHED_RUN_SKIP = ("checkpoints", "tb")
 _COPIED = ("evals", "controllers")
 """Copied whole: the study's evaluations, and benchmarks/baselines.py's cached controller evaluations."""
 
 
 def snapshot(src: Path, dst: Path) -> list[str]:
-    """Copy ``src``'s state.json, evals/, controllers/ and runs/ into ``dst``; returns a line per run saying what
-    was kept."""
+    """Copy ``src``'s state.json, evals/, controllers/ and runs/ into ``dst`` (holding ``dst``'s writer lock; a
+    running writer's locks are not copied); returns a line per run saying what was kept."""
     if not (src / "state.json").is_file():
         raise FileNotFoundError(f"{src} has no state.json: not a study folder")
-    dst.mkdir(parents=True, exist_ok=True)
+    with FolderLock(dst):
+        return _copy(src, dst)
+
+
+def _copy(src: Path, dst: Path) -> list[str]:
     for sub in ("runs", *_COPIED):
         shutil.rmtree(dst / sub, ignore_errors=True)
     shutil.copy2(src / "state.json", dst / "state.json")
@@ -39,7 +45,7 @@ def snapshot(src: Path, dst: Path) -> list[str]:
     lines = []
     for run in sorted((src / "runs").iterdir()) if (src / "runs").is_dir() else []:
         finished = (run / "summary.json").is_file()
-        ignore = shutil.ignore_patterns(*_FINISHED_RUN_SKIP) if finished else _older_checkpoints(run)
+        ignore = shutil.ignore_patterns(*_FINISHED_RUN_SKIP, LOCK_NAME) if finished else _older_checkpoints(run)
         shutil.copytree(run, dst / "runs" / run.name, ignore=ignore)
         lines.append(f"{run.name}: {'finished (no checkpoints/tb)' if finished else 'unfinished (last checkpoint)'}")
     return lines
@@ -51,9 +57,10 @@ def _older_checkpoints(run: Path):
     latest = json.loads(pointer.read_text())["checkpoint"] if pointer.is_file() else None
 
     def ignore(folder: str, names: list[str]) -> list[str]:
+        locks = [LOCK_NAME] if LOCK_NAME in names else []
         if latest is None or Path(folder) != run / "checkpoints":
-            return []
-        return [n for n in names if n.startswith("ckpt_") and n != latest]
+            return locks
+        return locks + [n for n in names if n.startswith("ckpt_") and n != latest]
 
     return ignore
 

@@ -18,7 +18,17 @@ from typing import Any
 import pytest
 import yaml
 
-from jedp.study import EVALUATE, KILL_AT_STEP_ENV, V0_ENVS, Stage, Study, StudyConfig, build_grid, steps_trained
+from jedp.study import (
+    EVALUATE,
+    KILL_AT_STEP_ENV,
+    KILL_WORKER_ENV,
+    V0_ENVS,
+    Stage,
+    Study,
+    StudyConfig,
+    build_grid,
+    steps_trained,
+)
 from jedp.study.executor import critical_path
 from jedp.study.ray_executor import RunFiles, _Driver, relocate_run
 from jedp.study.runner import StageRunner
@@ -373,10 +383,20 @@ def studies(tmp_path_factory) -> dict[str, Any]:
     assert killed.returncode == -9, killed.stderr[-4000:]
     at_kill = json.loads((root / "ray" / "state.json").read_text())["runs"]
     t_kill = time.time() - t0 - t_local
-    resumed = _reproduce(root / "ray", "ray")
+    # The rerun also loses a worker: the Ray worker of the first stage to pass 1,200 steps of its attempt (the
+    # resumed training, past its checkpoint) SIGKILLs itself; the driver resubmits the stage and goes on.
+    marker = root / "worker_killed"
+    resumed = _reproduce(root / "ray", "ray", **{KILL_WORKER_ENV: f"{first_ckpt + 176}:{marker}"})
     assert resumed.returncode == 0, resumed.stderr[-4000:]
     print(f"local {t_local:.0f} s, Ray killed {t_kill:.0f} s, Ray resumed {time.time() - t0 - t_local - t_kill:.0f} s")
-    return {"local": root / "local", "ray": root / "ray", "at_kill": at_kill, "resumed": resumed, "first": first_ckpt}
+    return {
+        "local": root / "local",
+        "ray": root / "ray",
+        "at_kill": at_kill,
+        "resumed": resumed,
+        "first": first_ckpt,
+        "worker_killed": marker,
+    }
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -445,3 +465,14 @@ def test_killed_ray_study_resumed_from_the_checkpoint_it_streamed_back(studies):
     assert all(runs[k] == r for k, r in checkpointed.items())  # the same folders, not new runs
     log = studies["resumed"].stdout + studies["resumed"].stderr
     assert f"from step {studies['first']} (exact" in log, log[-3000:]
+
+
+def test_a_sigkilled_worker_is_resubmitted_and_the_study_finishes_with_the_local_results(studies):
+    """A stage's worker process (not the driver) died by SIGKILL in the rerun: the driver resubmitted the stage
+    from its last streamed checkpoint, finished the session (exit 0), and the results equal the local study's
+    (``test_ray_study_gives_the_local_results``)."""
+    marker = studies["worker_killed"]
+    assert marker.exists(), "no worker was killed"
+    assert int(marker.read_text()) > 0  # the killed worker's pid; the driver itself exited 0
+    log = studies["resumed"].stdout + studies["resumed"].stderr
+    assert "lost (" in log and "resubmitting it" in log, log[-3000:]

@@ -20,7 +20,7 @@ from jedp.study.conditions import TABLE1, TABLE2, Condition
 from jedp.study.config import ANATOMY_SETS, TRAIN_ENV, TRANSFER_ENV, V0_ENVS, StudyConfig
 from jedp.study.executor import Executor, LocalExecutor, dependency_order
 from jedp.study.grid import build_grid, steps_trained
-from jedp.study.progress import KILL_AT_STEP_ENV, KILL_SIGNAL_ENV, Progress
+from jedp.study.progress import KILL_AT_STEP_ENV, KILL_SIGNAL_ENV, KILL_WORKER_ENV, Progress
 from jedp.study.ray_executor import RayExecutor
 from jedp.study.results import collect_results
 from jedp.study.run import run_study, study_info, study_session
@@ -34,6 +34,7 @@ __all__ = [
     "FINETUNE",
     "KILL_AT_STEP_ENV",
     "KILL_SIGNAL_ENV",
+    "KILL_WORKER_ENV",
     "KINDS",
     "TABLE1",
     "TABLE2",

@@ -9,6 +9,29 @@ import os
 KILL_AT_STEP_ENV = "JEDP_TEST_KILL_AT_STEP"
 KILL_SIGNAL_ENV = "JEDP_TEST_KILL_SIGNAL"
 """The signal (a name, e.g. ``SIGTERM``) that ``KILL_AT_STEP_ENV`` sends; ``SIGKILL`` when unset."""
+KILL_WORKER_ENV = "JEDP_TEST_KILL_WORKER"
+"""Fault injection for the dying-worker test: ``STEPS:MARKER``. The Ray worker running a stage SIGKILLs itself
+(not the driver) once that stage has reported STEPS env steps, if the file MARKER does not exist yet (it is
+created first, so only one worker dies)."""
+
+
+def maybe_kill_worker(steps: int) -> None:
+    """``KILL_WORKER_ENV``'s injection, called by a Ray worker's progress with its stage's steps so far."""
+    spec = os.environ.get(KILL_WORKER_ENV)
+    if not spec:
+        return
+    at, marker = spec.split(":", 1)
+    if steps < int(at):
+        return
+    try:
+        fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return
+    os.write(fd, str(os.getpid()).encode())
+    os.close(fd)
+    import signal
+
+    os.kill(os.getpid(), signal.SIGKILL)
 
 
 class Progress:

@@ -44,6 +44,7 @@ from typing import Any
 
 from jedp.runs.folder import write_atomic
 from jedp.study.executor import StageFn, critical_path, dependency_order
+from jedp.study.progress import maybe_kill_worker
 from jedp.study.runner import StageRunner
 from jedp.study.stages import EVALUATE, Stage
 from jedp.study.state import Study
@@ -152,6 +153,7 @@ class _TaskProgress:
     def __init__(self, study: Study, key: str, emit: Callable[[Message], None], argv: list[str]) -> None:
         self.study, self.key, self.emit, self.argv = study, key, emit, argv
         self._steps = 0
+        self._total = 0  # this attempt's steps (the fault injection's clock)
         self._t = time.monotonic()
         self._sent: bytes | None = None
 
@@ -160,6 +162,8 @@ class _TaskProgress:
 
     def advance_steps(self, n: int = 1) -> None:
         self._steps += n
+        self._total += n
+        maybe_kill_worker(self._total)
         if time.monotonic() - self._t >= FLUSH_S:
             self.flush()
 
