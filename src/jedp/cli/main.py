@@ -89,25 +89,33 @@ POSITIVE_INT = Range(int, 1)
 SEED = Range(int, 0, 2**32 - 1)
 
 
-def _add_env_args(p: argparse.ArgumentParser, target_default: str | None = None) -> None:
+def _add_env_args(
+    p: argparse.ArgumentParser, target_default: str | None = None, env_default: str | None = DEFAULT_ENV
+) -> None:
     from jedp.anatomies import ANATOMIES
 
     ids = ", ".join(e.env_id for e in ANATOMIES.values())
-    p.add_argument("--env", default=DEFAULT_ENV, help=f"registered env id ({ids})")
+    later = "" if env_default else f" (default: the run's own env; with --controller: {DEFAULT_ENV})"
+    p.add_argument("--env", default=env_default, help=f"registered env id ({ids}){later}")
     positive = Range(float, above=0)
-    _number(p, "--young-modulus", positive, "robot Young's modulus in Pa (default 15000)", default=None)
-    _number(p, "--poisson-ratio", Range(float, 0, below=0.5), "robot Poisson ratio (default 0.3)", default=None)
-    _number(p, "--peristalsis-scale", Range(float, 0), "anatomy motion scale (2 = doubled)", default=None)
+    _number(p, "--young-modulus", positive, "robot Young's modulus in Pa (default: 15000)", default=None)
+    _number(p, "--poisson-ratio", Range(float, 0, below=0.5), "robot Poisson ratio (default: 0.3)", default=None)
+    _number(p, "--peristalsis-scale", Range(float, 0), "anatomy motion scale, 2 = doubled (default: 1)", default=None)
     _number(
         p,
         "--tissue-young-modulus",
         positive,
-        "anatomy wall Young's modulus in Pa (defaults: "
+        "anatomy wall Young's modulus in Pa (default: "
         + ", ".join(f"{n} {e.tissue_young_modulus:g}" for n, e in ANATOMIES.items() if e.tissue_young_modulus)
         + ")",
         default=None,
     )
-    p.add_argument("--target-list", default=target_default, choices=["A", "B"], help="target list")
+    p.add_argument(
+        "--target-list",
+        default=target_default,
+        choices=["A", "B"],
+        help="target list: A for training, B (unseen) for evaluation" + ("" if target_default else " (default: A)"),
+    )
 
 
 def cmd_rollout(args) -> int:
@@ -292,6 +300,13 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+def cmd_demo(args) -> int:
+    from jedp.cli.demo import run_demo
+
+    run_demo(args.steps, Path(args.out), gif=not args.no_gif)
+    return 0
+
+
 def cmd_status(args) -> int:
     from jedp.study.status import config_of, read_state, status_markdown
 
@@ -300,13 +315,37 @@ def cmd_status(args) -> int:
     return 0
 
 
-class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows defaults, except the None/False of options that only matter when given."""
+class _DefaultsFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """One defaults style everywhere, "(default: X)": the formatter's for every default it knows, and the same
+    words in the help of options whose default is decided later (None here); examples kept as written."""
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         if action.default is None or action.default is False:
             return action.help
         return super()._get_help_string(action)
+
+
+EXAMPLES: dict[str, tuple[str, ...]] = {
+    "rollout": ("jedp rollout --env JEDP/Stomach-v1 --policy jacobian --episodes 2",),
+    "targets": ("jedp targets --anatomy stomach --out /tmp/targets",),
+    "train": (
+        "jedp train --method jedp --env JEDP/Stomach-v1 --steps 80000 --n-envs 2 --seed 0",
+        "jedp train --resume runs/JEDP-Stomach-v1__jedp__0__TIME",
+        "jedp train --method jedp --finetune runs/JEDP-Stomach-v1__jedp__0__TIME --env JEDP/Vessel-v1 --steps 40000",
+    ),
+    "evaluate": (
+        "jedp evaluate runs/JEDP-Stomach-v1__jedp__0__TIME --env JEDP/Stomach-v1 --steps 10000",
+        "jedp evaluate --controller jacobian --env JEDP/Stomach-v1 --steps 2000",
+    ),
+    "reproduce": (
+        "jedp reproduce --budget smoke --anatomies v0          # a few minutes: checks the pipeline",
+        "jedp reproduce --budget quick --seeds 5 --methods ppo jedp jacobian model-less --out reports/study_v1",
+        "jedp reproduce --executor ray --address HEAD:6379 --budget quick --seeds 7",
+    ),
+    "status": ("jedp status reports/study", "jedp status docs/study_v1 --seeds 1"),
+    "demo": ("jedp demo", "jedp demo --steps 300 --no-gif"),
+}
+"""One to three examples per command, shown at the end of its ``--help``."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -323,9 +362,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--version", action="version", version=f"jedp {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
-    add = lambda name, **kw: sub.add_parser(name, formatter_class=fmt, **kw)
 
-    r = add("rollout", help="run episodes with a baseline policy, print metrics, write a picture")
+    def add(name: str, examples: tuple[str, ...] = (), **kw) -> argparse.ArgumentParser:
+        epilog = "examples:\n" + "\n".join(f"  {e}" for e in examples) if examples else None
+        return sub.add_parser(name, formatter_class=fmt, epilog=epilog, **kw)
+
+    r = add("rollout", EXAMPLES["rollout"], help="run episodes with a baseline policy, print metrics, write a picture")
     _add_env_args(r, target_default="A")
     r.add_argument(
         "--policy",
@@ -339,14 +381,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="reports/rollout", help="folder for rollout.png and rollout.json")
     r.set_defaults(fn=cmd_rollout)
 
-    t = add("targets", help="regenerate targetlist_A / targetlist_B by driving the simulator")
+    t = add("targets", EXAMPLES["targets"], help="regenerate targetlist_A / targetlist_B by driving the simulator")
     t.add_argument("--anatomy", choices=[*ANATOMIES, "all"], default="all", help="which target lists")
     _number(t, "--seed", SEED, "seed of the scripted actuations", default=20250101)
     t.add_argument("--out", default=None, help="folder (default: the package's data/targets)")
     t.set_defaults(fn=cmd_targets)
 
     tr = add(
-        "train", help="train a registered method: PPO-RL (--method ppo), JEDP-RL (--method jedp), baselines, ablations"
+        "train",
+        EXAMPLES["train"],
+        help="train a registered method: PPO-RL (--method ppo), JEDP-RL (--method jedp), baselines, ablations",
     )
     _add_env_args(tr)
     tr.add_argument(
@@ -361,7 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
         tr,
         "--steps",
         POSITIVE_INT,
-        "total env steps, at least one rollout (n_envs x n_steps) (default 100000; with --resume: the run's own "
+        "total env steps, at least one rollout (n_envs x n_steps) (default: 100000; with --resume: the run's own "
         "total unless given)",
         default=None,
     )
@@ -415,19 +459,22 @@ def build_parser() -> argparse.ArgumentParser:
         "--threshold-mm",
         Range(float, 0),
         "jedp-adaptive: re-probe when J's prediction of the last step's tip motion misses by at least this "
-        f"many mm, else update J by Broyden's rule (default {DEFAULT_THRESHOLD_MM}; 0 probes every step)",
+        f"many mm, else update J by Broyden's rule; 0 probes every step (default: {DEFAULT_THRESHOLD_MM})",
         default=None,
     )
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.set_defaults(fn=cmd_train)
 
-    e = add("evaluate", help="evaluate a trained run, or a controller, over a 10,000-step acquisition sequence")
+    e = add(
+        "evaluate",
+        EXAMPLES["evaluate"],
+        help="evaluate a trained run, or a controller, over a 10,000-step acquisition sequence",
+    )
     e.add_argument("run_dir", nargs="?", default=None, help="a finished training run folder")
     e.add_argument(
         "--controller", choices=list(CONTROLLERS), default=None, help="evaluate this controller instead of a run"
     )
-    _add_env_args(e)
-    e.set_defaults(env=None)
+    _add_env_args(e, target_default="B", env_default=None)
     _number(e, "--steps", POSITIVE_INT, "RL steps of the acquisition sequence", default=10_000)
     _number(e, "--seed", SEED, "seed of the first reset", default=0)
     e.add_argument("--out", default=None, help="JSON path (default: RUN_DIR/eval/...)")
@@ -437,7 +484,7 @@ def build_parser() -> argparse.ArgumentParser:
     from jedp.study.budgets import BUDGETS
     from jedp.study.config import ANATOMY_SETS
 
-    rp = add("reproduce", help="run the whole study and write a report folder")
+    rp = add("reproduce", EXAMPLES["reproduce"], help="run the whole study and write a report folder")
     rp.add_argument(
         "--budget",
         choices=list(BUDGETS),
@@ -495,7 +542,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rp.set_defaults(fn=cmd_reproduce)
 
-    st = add("status", help="what a study folder holds: every stage done, part-done or not started, SR per seed")
+    st = add(
+        "status",
+        EXAMPLES["status"],
+        help="what a study folder holds: every stage done, part-done or not started, SR per seed",
+    )
     st.add_argument("out", nargs="?", default="reports/study", help="a jedp reproduce --out folder (read only)")
     _number(st, "--seeds", POSITIVE_INT, "seeds to show (default: the folder's own settings)", default=None)
     st.add_argument(
@@ -506,6 +557,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="methods and controllers to show, as jedp reproduce --methods (default: the folder's own settings)",
     )
     st.set_defaults(fn=cmd_status)
+
+    d = add(
+        "demo",
+        EXAMPLES["demo"],
+        help="a one-minute look: the shipped seed-0 PPO-RL and JEDP-RL policies and the jacobian controller on a "
+        "short Stomach-v1 sequence, a table and a GIF",
+    )
+    _number(d, "--steps", Range(int, 50), "RL steps of the evaluation sequence per policy", default=600)
+    d.add_argument("--out", default="reports/demo", help="folder for demo.gif")
+    d.add_argument("--no-gif", action="store_true", help="no GIF (no rendering)")
+    d.set_defaults(fn=cmd_demo)
     return p
 
 

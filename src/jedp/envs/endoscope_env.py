@@ -35,6 +35,11 @@ _OBS_BOUNDS = {
 }
 
 
+FRAMING_CAMERA = "frame"
+"""``render_rgb``'s default view: a free camera that frames the whole scene (the model's ``side`` and ``top``
+cameras are fixed and crop the larger v1 stomach)."""
+
+
 class EndoscopeEnv(gym.Env):
     """Navigate a tendon-driven deformable endoscope's tip to a target inside moving anatomy.
 
@@ -112,9 +117,11 @@ class EndoscopeEnv(gym.Env):
     | ``probe_period_s``  | 0.02      | duration of one exploratory probe (``probe``)             |
     | ``observation``     | ``"relative"`` | ``"relative"`` (15-D, tip - target) or ``"absolute"`` (18-D: tip, target) |
     | ``render_mode``     | None      | ``"rgb_array"`` or ``"human"``                            |
+    | ``camera``          | ``"frame"`` | ``"frame"`` (frames the anatomy and target), ``"side"`` or ``"top"`` |
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 17}
+    _frame_cam = None  # the framing camera of the current episode (``render_rgb``); class-level: pickles predate it
     # Class-level defaults: an env pickled before these existed (exact training resume) still steps.
     path_per_decision_mm: float = 0.0
     _decision_tip_mm: np.ndarray | None = None
@@ -146,7 +153,7 @@ class EndoscopeEnv(gym.Env):
         render_mode: str | None = None,
         width: int = 640,
         height: int = 480,
-        camera: str = "side",
+        camera: str = FRAMING_CAMERA,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
@@ -253,6 +260,7 @@ class EndoscopeEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
+        self._frame_cam = None  # re-framed at the episode's first frame
         options = options or {}
         n = len(self.target_positions_mm)
         if "target_index" in options:
@@ -496,8 +504,41 @@ class EndoscopeEnv(gym.Env):
                 ) from exc
         opt = mujoco.MjvOption()
         opt.sitegroup[3] = 1
-        self._renderer.update_scene(self.data, camera=camera or self._camera, scene_option=opt)
+        name = camera or self._camera
+        view = self._framing_camera() if name == FRAMING_CAMERA else name
+        self._renderer.update_scene(self.data, camera=view, scene_option=opt)
         return self._renderer.render()
+
+    def _framing_camera(self):
+        """A free camera looking from the side camera's direction that frames the anatomy's wall and the target
+        (every geom where an anatomy has no moving wall), fixed for the episode: computed at its first frame."""
+        import mujoco
+
+        if self._frame_cam is None:
+            m, d = self.model, self.data
+            # The anatomy's moving wall: geoms of bodies other than the world (guide tubes, sheaths, inlets) and
+            # the robot's tree (its carriage and links).
+            robot = m.body_rootid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "carriage")]
+            body = m.geom_bodyid
+            keep = (body != 0) & (m.body_rootid[body] != robot) & (m.geom_rbound > 0)
+            if not keep.any():
+                keep = m.geom_rbound > 0  # planes have no bound
+            radius = m.geom_rbound[keep][:, None]
+            points = np.vstack([d.geom_xpos[keep] - radius, d.geom_xpos[keep] + radius])
+            target = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "target")
+            if target >= 0:
+                points = np.vstack([points, d.site_xpos[target]])
+            lo, hi = points.min(axis=0), points.max(axis=0)
+            h, w = self._render_size
+            half_fov = np.radians(m.vis.global_.fovy) / 2
+            need = max((hi[2] - lo[2]) / 2, (hi[0] - lo[0]) / 2 * h / w) / np.tan(half_fov)
+            cam = mujoco.MjvCamera()
+            cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+            cam.lookat[:] = (lo + hi) / 2
+            cam.azimuth, cam.elevation = 90.0, -10.0
+            cam.distance = 1.08 * need + (hi[1] - lo[1]) / 2
+            self._frame_cam = cam
+        return self._frame_cam
 
     def close(self) -> None:
         if self._renderer is not None:
