@@ -161,3 +161,17 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(workspace, case):
     assert last.startswith(f"jedp {args[0]}: error: "), last
     assert named in last, last
     assert _tree(cwd, workspace["ppo_run"]) == before
+
+
+@pytest.mark.parametrize("command", ["rollout", "targets", "train", "evaluate", "reproduce", "status", "demo"])
+def test_every_help_has_one_defaults_style_ranges_and_examples(command):
+    import re
+
+    text = run(command, "--help").stdout
+    assert "examples:\n  jedp " + command in text
+    assert not re.search(r"\(defaults? [^:]", text), text  # only "(default: X)"
+    assert "(default: 2) (default" not in text
+    if command in ("train", "evaluate", "rollout"):
+        assert re.search(r"--peristalsis-scale.*?\(default: 1\)", text, flags=re.S)
+        assert re.search(r"--target-list.*?\(default: [AB]\)", text, flags=re.S)
+        assert "[>= 0, < 0.5]" in text  # --poisson-ratio's range

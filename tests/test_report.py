@@ -535,3 +535,25 @@ def test_table1_shows_ae_over_all_and_over_successful_episodes(tmp_path, info):
     assert "| 1.50 [1.50, 1.50] (1.50 / 1.50) |" in ppo
     claim = next(c for c in cl.claims(data, paper_values()) if c.claim.startswith("Table I: JEDP-RL has lower average"))
     assert "successful episodes" in claim.claim and "over all episodes" in claim.ours
+
+
+def test_report_html_references_only_files_that_exist_and_opens_with_key_findings(tmp_path, info):
+    """Every image and link report.html references exists beside it (what scripts/check_report_page.py checks in
+    CI, where headless Chromium also renders the page); the report opens with its three key findings."""
+    import sys
+
+    from jedp.report.study_report import render
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+    from check_report_page import missing_targets
+
+    results = _seeded_results(tmp_path, METHODS, 2, {"ppo": PPO_HITS, "jedp": JEDP_HITS})
+    (tmp_path / "report").mkdir()
+    render(tmp_path / "report", results, {**info, "seeds": 2}, ["video_stomach_jedp.gif"], figures=True)
+    (tmp_path / "report" / "video_stomach_jedp.gif").write_bytes(b"GIF89a")
+    assert missing_targets(tmp_path / "report" / "report.html") == []
+    (tmp_path / "report" / "fig5_vessel.png").unlink()
+    assert missing_targets(tmp_path / "report" / "report.html") == ["fig5_vessel.png"]
+    md = (tmp_path / "report" / "report.md").read_text().splitlines()
+    assert md[2] == "> **Key findings**" and [line[:5] for line in md[4:7]] == ["> 1. ", "> 2. ", "> 3. "]
+    assert "4 primary claims" in md[4] and "7 seeds are needed" in md[4]

@@ -489,7 +489,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--budget",
         choices=list(BUDGETS),
         default="quick",
-        help="step counts: smoke (a few minutes, checks the pipeline), quick (about 75 min on v1 here, 30 on v0), "
+        help="step counts: smoke (a few minutes, checks the pipeline), quick (about 3 h on v1 on 2 cores, "
+        "30 min on v0), "
         "paper (the paper's)",
     )
     _number(

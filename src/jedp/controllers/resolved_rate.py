@@ -18,6 +18,25 @@ from jedp.jacobian import JacobianExploration, estimate_jacobian
 
 
 class _ResolvedRate(Controller):
+    """Resolved-rate control on a probed tip Jacobian: ``a = gain * pinv(J^T) (target - tip)``, clipped to the
+    action box.
+
+    ## Arguments
+    | argument | default | meaning                                                        |
+    |----------|---------|----------------------------------------------------------------|
+    | ``env``  | -       | the env to act in (a ``JEDP/*`` env; the controller reads its tip and target) |
+    | ``gain`` | 0.8     | the resolved-rate gain                                          |
+
+    ## Observation and action
+    It is called with the env's observation (unused: it reads the tip and target through the env) and returns
+    an action in the env's Box [-0.4, 0.4]^5. The probes use ``JacobianExploration`` with ``features="tip"``
+    and ridge 0, in the subclass's ``mode``.
+
+    ## Version history
+    - v1: ``jacobian-physical`` added (physical probes, the non-oracle version).
+    - v0: ``jacobian`` (re-probed every step, snapshot probes) and ``fixed-jacobian`` (one J per episode).
+    """
+
     mode = "snapshot"
     ridge = 0.0
 

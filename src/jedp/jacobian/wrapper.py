@@ -149,6 +149,49 @@ class JacobianExploration(
 ):
     """Augment observations with the locally estimated deformation Jacobian (JEDP-RL phase 1).
 
+    Before every decision the wrapper makes one exploratory move of ``delta`` per action DOF (5 moves:
+    cables C1..C4 and insertion M), records how the observation changed, estimates
+    ``J = (dA dA^T + ridge I)^-1 dA dO`` and returns ``[o_t, vec(J)]``. The module docstring explains the
+    modes, the probes at the actuator limits, drift correction and adaptive exploration in full.
+
+    ## Observation
+    | entries              | meaning                                                                    |
+    |----------------------|----------------------------------------------------------------------------|
+    | ``0 .. d-1``         | the wrapped env's ``o_t`` (d = 15; 18 with ``observation="absolute"``)      |
+    | ``d .. d + 5k - 1``  | vec(J), row-major 5 x k: each feature's change per unit of each action DOF |
+
+    k = d features for ``features="all"``, 3 (the tip position) for ``"tip"``.
+
+    ## Action
+    The wrapped env's: Box [-0.4, 0.4]^5 (four cable-pull increments, one insertion increment), unchanged.
+
+    ## Reward
+    The wrapped env's, unchanged (its terms in ``info["reward_terms"]``). The probes' own tip motion counts into
+    the episode's trajectory length and apart into ``info["probe_path_mm"]``.
+
+    ## Arguments
+    | argument             | default          | meaning                                                  |
+    |----------------------|------------------|----------------------------------------------------------|
+    | ``delta``            | 0.05             | probe size, ``dA = delta I`` (the paper's); in (0, 0.4]   |
+    | ``ridge``            | 0.01             | ridge lambda of the estimate (the paper's)                |
+    | ``mode``             | ``"physical"``   | probes on the robot (the paper's); ``"snapshot"``: rewound (oracle) |
+    | ``features``         | ``"all"``        | J over every observation entry, or ``"tip"`` only         |
+    | ``probe_contacts``   | ``"auto"``       | collisions off in probes that start free (the paper), on in contact |
+    | ``drift_correction`` | False            | subtract a zero-action reference probe's drift            |
+    | ``exploration``      | ``"every_step"`` | or ``"adaptive"``: re-probe only when J mispredicts       |
+    | ``threshold_mm``     | 0.5              | adaptive: the tip misprediction that triggers a re-probe  |
+    | ``broyden_alpha``    | 0.5              | adaptive: the Broyden update's step between probings      |
+
+    ## Info
+    ``probed`` (whether this decision probed), ``probe_share``, ``probe_path_mm``, ``path_per_decision_mm``,
+    ``prediction_miss_mm`` (adaptive), ``sim_unstable`` / ``unstable_reason`` where a probe destabilized the
+    simulation (the episode then truncates cleanly).
+
+    ## Version history
+    - v1 (with ``JEDP/Stomach-v1`` and ``JEDP/Vessel-v1``): collision-free probings batched into one
+      ``mujoco.rollout`` call (the same numbers), drift correction, adaptive exploration.
+    - v0: the paper's sequential physical probes and the snapshot ablation.
+
     It records its constructor arguments (Gymnasium's wrapper convention), so ``env.spec`` lists it in
     ``additional_wrappers`` and ``gym.make(env.spec)`` rebuilds the same stack.
     """

@@ -42,6 +42,10 @@ class Claim(NamedTuple):
     """The per-seed difference the test uses, named, with its mean, 95 % interval and per-seed values."""
     verdict: str
     primary: bool = False
+    p_for: float = float("nan")
+    """One-sided sign-flip p in the paper's direction (NaN: not tested)."""
+    p_against: float = float("nan")
+    """The opposite one-sided p."""
 
 
 class Comparison(NamedTuple):
@@ -233,6 +237,7 @@ def claims(data: StudyData, paper: dict) -> list[Claim]:
     verdicts = dict(zip((c.claim for c, _ in primary), primary_verdicts([t for _, t in primary]), strict=True))
     out = []
     for c, t in rows:
+        c = c._replace(p_for=t.p(t.direction), p_against=t.p(-t.direction))
         if c.claim in verdicts:
             out.append(c._replace(verdict=verdicts[c.claim], primary=True))
         else:

@@ -22,15 +22,21 @@ def set_rate_ylim(ax, values: Iterable[float], full: float = 1.0) -> None:
     ax.set_ylim(0.0, max([full, *finite]) * 1.05)
 
 
-def annotate_bars(ax, xs: Iterable[float], values: Iterable[float], fmt: str = "{:.1f}") -> None:
-    """Write each bar's value on top of it, or "n/a" at its base where the value is missing: a NaN bar is
-    drawn as nothing, which would otherwise leave a legend entry with no bar and no explanation."""
-    for x, v in zip(xs, values, strict=True):
+def annotate_bars(
+    ax, xs: Iterable[float], values: Iterable[float], fmt: str = "{:.1f}", tops: Iterable[float] | None = None
+) -> None:
+    """Write each bar's value above it (above ``tops``, e.g. its error bar's upper end, where given, so that the
+    two do not collide), or "n/a" at its base where the value is missing: a NaN bar is drawn as nothing, which
+    would otherwise leave a legend entry with no bar and no explanation."""
+    values = list(values)
+    tops = list(tops) if tops is not None else values
+    for x, v, top in zip(xs, values, tops, strict=True):
         ok = v is not None and np.isfinite(v)
-        ax.text(x, v if ok else 0.0, fmt.format(v) if ok else "n/a", ha="center", va="bottom", fontsize=8)
+        y = (top if top is not None and np.isfinite(top) else v) if ok else 0.0
+        ax.text(x, y, fmt.format(v) if ok else "n/a", ha="center", va="bottom", fontsize=8)
 
 
-def try_render(env, camera: str = "side") -> np.ndarray | None:
+def try_render(env, camera: str | None = None) -> np.ndarray | None:
     """A rendered frame, or None where no GL context can be made (headless machine without EGL/OSMesa)."""
     try:
         return env.render_rgb(camera)

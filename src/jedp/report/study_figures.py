@@ -13,7 +13,7 @@ import numpy as np
 from jedp.methods import get_method
 from jedp.report.figures import annotate_bars, set_rate_ylim
 from jedp.report.stats import Interval, band, interval
-from jedp.report.study_data import StudyData, curve, vessel_finetuned, vessel_zero_shot
+from jedp.report.study_data import StudyData, curve, table1, vessel_finetuned, vessel_zero_shot
 from jedp.runs.convergence import smooth
 from jedp.runs.learning import THRESHOLDS, smooth_success
 
@@ -130,24 +130,49 @@ def fig3a(data: StudyData):
     return fig
 
 
+#: Line styles of the controllers' reference lines (a controller has no registry colour: it is no learner).
+CONTROLLER_STYLES = (("black", ":"), ("dimgray", "--"), ("gray", "-."), ("silver", ":"))
+
+
+def _controller_lines(ax, data: StudyData, getter, key: str, what: str) -> None:
+    """Each controller's mean ``key`` over seeds as a horizontal reference line, labelled."""
+    for c, (color, ls) in zip(data.controllers, CONTROLLER_STYLES, strict=False):
+        mean = interval(data.scores(getter, c, key))[0]
+        if np.isfinite(mean):
+            ax.axhline(mean, color=color, ls=ls, lw=1.2, label=f"controller {c}: {what} {mean:.1f}")
+
+
 def fig3b(data: StudyData, paper: dict):
-    """Fig. 3b: navigation steps after convergence, ours (value or n/a written on each bar) beside the paper's."""
-    fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(data.methods)), 4))
+    """Fig. 3b: navigation steps after convergence, ours (value or n/a above each bar and its interval) beside
+    the paper's, with the controllers' Table I NS as reference lines."""
+    from matplotlib.patches import Patch
+
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.4 * len(data.methods) + 2), 4.2))
     labels, colors = _labels_colors(data.methods)
     x = np.arange(len(data.methods))
-    ours = _bars(ax, x - 0.2, [interval(data.ns_after[m]) for m in data.methods], 0.4, label="ours", color=colors)
-    annotate_bars(ax, x - 0.2, ours)
+    ivs = [interval(data.ns_after[m]) for m in data.methods]
+    ours = _bars(ax, x - 0.2, ivs, 0.4, color=colors)
+    annotate_bars(ax, x - 0.2, ours, tops=[hi for _, _, hi in ivs])
     theirs = [paper["ns_after_convergence"].get(m, float("nan")) for m in data.methods]
-    ax.bar(x + 0.2, theirs, 0.4, label="paper", color="gray")
+    ax.bar(x + 0.2, theirs, 0.4, color="gray")
+    _controller_lines(ax, data, table1, "NS", "Table I NS")
     _xticks(ax, x, labels)
-    ax.set_ylabel("NS, successful episodes, last 20 % of training")
-    ax.set_title("Fig. 3b: NS after convergence (ours: end of training)")
-    ax.legend()
+    ax.set_ylabel("NS [RL steps], successful episodes")
+    ax.set_title("Fig. 3b: NS after convergence (ours: last 20 % of training)", fontsize=10)
+    handles = [
+        Patch(facecolor="white", edgecolor="black", label="ours (the method's colour)"),
+        Patch(facecolor="gray", label="paper"),
+        *ax.get_legend_handles_labels()[0],
+    ]
+    ax.legend(handles=handles, fontsize=8)
     return fig
 
 
 def fig5(data: StudyData):
-    """Fig. 5a-c: fine-tuning curves in the vessel, best average episode length, zero-shot vs fine-tuned SR."""
+    """Fig. 5a-c: fine-tuning curves in the vessel, best average episode length, zero-shot vs fine-tuned SR, with the
+    controllers' zero-shot SR as reference lines."""
+    from matplotlib.patches import Patch
+
     fig, axes = plt.subplots(1, 3, figsize=(15 + max(0, len(data.methods) - 2), 4))
     labels, colors = _labels_colors(data.methods)
     x = np.arange(len(data.methods))
@@ -155,15 +180,21 @@ def fig5(data: StudyData):
     axes[0].set_title("Fig. 5a: fine-tuning in the vessel")
     _bars(axes[1], x, [interval(data.best_len[m]) for m in data.methods], 0.8, color=colors)
     _xticks(axes[1], x, labels)
-    axes[1].set_ylabel("best average episode length")
+    axes[1].set_ylabel("best average episode length [RL steps]")
     axes[1].set_title("Fig. 5b: best average episode length")
     zs = [interval(data.scores(vessel_zero_shot, m, "SR")) for m in data.methods]
     ft = [interval(data.scores(vessel_finetuned, m, "SR")) for m in data.methods]
     zero_shot = _bars(axes[2], x - 0.2, zs, 0.4, label="zero-shot", color="lightgray", edgecolor=colors, linewidth=2)
     finetuned = _bars(axes[2], x + 0.2, ft, 0.4, label="fine-tuned", color=colors)
+    _controller_lines(axes[2], data, vessel_zero_shot, "SR", "zero-shot SR")
     set_rate_ylim(axes[2], zero_shot + finetuned, full=100.0)
     _xticks(axes[2], x, labels)
     axes[2].set_ylabel("SR on vessel targetlist_B (%)")
     axes[2].set_title("Fig. 5c: zero-shot vs fine-tuned SR")
-    axes[2].legend()
+    handles = [
+        Patch(facecolor="lightgray", edgecolor="black", linewidth=2, label="zero-shot (edge: the method's colour)"),
+        Patch(facecolor="white", edgecolor="black", label="fine-tuned (the method's colour)"),
+        *[h for h, lab in zip(*axes[2].get_legend_handles_labels(), strict=True) if lab.startswith("controller")],
+    ]
+    axes[2].legend(handles=handles, fontsize=8, loc="upper left")
     return fig
