@@ -118,6 +118,15 @@ class EndoscopeEnv(gym.Env):
     | ``observation``     | ``"relative"`` | ``"relative"`` (15-D, tip - target) or ``"absolute"`` (18-D: tip, target) |
     | ``render_mode``     | None      | ``"rgb_array"`` or ``"human"``                            |
     | ``camera``          | ``"frame"`` | ``"frame"`` (frames the anatomy and target), ``"side"`` or ``"top"`` |
+
+    ## Version history
+    | id                   | what changed                                                              |
+    |----------------------|---------------------------------------------------------------------------|
+    | ``JEDP/Stomach-v1``  | contact-rich: a J-shaped stomach of sprung wall patches, an oesophageal overtube |
+    | ``JEDP/Vessel-v1``   | contact-rich: a bifurcating vessel with pulsatile flow and a 60 degree bend |
+    | ``JEDP/*-v0``        | the first anatomies, frozen so that the v0 study's numbers stay reproducible |
+
+    The anatomies page of the documentation gives every dimension and its source.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 17}
