@@ -56,6 +56,22 @@ class ModelLessController(_ResolvedRate):
     and to what the actuator range leaves. After ``reprobe_steps`` consecutive steps whose relative
     prediction error exceeds ``reprobe_threshold``, J is probed again. ``probings`` counts the probings of
     the current episode (the one at reset included).
+
+    ## Arguments (``ModelLessConfig`` documents each)
+    | argument              | default | meaning                                                     |
+    |-----------------------|---------|-------------------------------------------------------------|
+    | ``alpha``             | 0.5     | Broyden step size in (0, 1]                                  |
+    | ``mu``                | 2.0     | damping of the least-squares step (mm per action unit)       |
+    | ``gain``              | 0.8     | share of the tip-to-target error commanded per step          |
+    | ``reprobe_threshold`` | 0.8     | relative prediction error above which a step counts as bad   |
+    | ``reprobe_steps``     | 5       | re-probe after this many consecutive bad steps               |
+
+    ## Observation and action
+    Called with the env's observation (unused: it reads tip and target through the env); returns an action in
+    the env's Box [-0.4, 0.4]^5.
+
+    ## Version history
+    - v1: the model-less controller (a baseline of the study: ``--methods ... model-less``).
     """
 
     mode = "physical"
