@@ -36,10 +36,16 @@ def test_readme_is_short_and_keeps_its_order():
 
 def test_demo_prints_its_table_and_names_missing_policies(tmp_path):
     jedp = [sys.executable, "-m", "jedp.cli.main", "demo"]
-    proc = subprocess.run([*jedp, "--steps", "60", "--no-gif"], capture_output=True, text=True, timeout=600)
+    tracked = subprocess.run(["git", "status", "--porcelain", "docs"], capture_output=True, text=True, cwd=ROOT)
+    args = ["--steps", "60", "--no-gif", "--out", str(tmp_path / "demo")]
+    proc = subprocess.run([*jedp, *args], capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     for row in ("PPO-RL", "JEDP-RL", "controller `jacobian`"):
         assert row in proc.stdout
+    assert sorted(p.name for p in (tmp_path / "demo").iterdir()) == ["jacobian.json", "jedp.json", "ppo.json"]
+    # The shipped run folders are left as they were (their evaluations go into --out).
+    again = subprocess.run(["git", "status", "--porcelain", "docs"], capture_output=True, text=True, cwd=ROOT)
+    assert again.stdout == tracked.stdout
     env = {**os.environ, "JEDP_POLICIES": str(tmp_path / "nowhere")}
     proc = subprocess.run([*jedp, "--no-gif"], capture_output=True, text=True, timeout=120, env=env)
     assert proc.returncode == 2

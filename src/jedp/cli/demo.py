@@ -57,12 +57,15 @@ def run_demo(steps: int, out: Path, gif: bool = True) -> list[dict]:
     env_id = ANATOMY_SETS["v1"][0]
     runs = shipped_runs()
     rows = []
+    # The evaluations go into ``out``, never into the shipped run folders (the repository stays as it is).
     for method, run in runs.items():
         t0 = time.time()
-        result = evaluate_run(run, env_id=env_id, total_steps=steps, progress=False)
+        result = evaluate_run(run, env_id=env_id, total_steps=steps, progress=False, out=out / f"{method}.json")
         rows.append({"who": get_method(method).label, **result["overall"], "s": time.time() - t0})
     t0 = time.time()
-    result = evaluate_controller(CONTROLLER, env_id=env_id, total_steps=steps, progress=False)
+    result = evaluate_controller(
+        CONTROLLER, env_id=env_id, total_steps=steps, progress=False, out=out / f"{CONTROLLER}.json"
+    )
     rows.append({"who": f"controller `{CONTROLLER}`", **result["overall"], "s": time.time() - t0})
     table = Table(title=f"{env_id}, targetlist_B, {steps} steps (the 5-seed study's seed 0)")
     for col in ("policy", "episodes", "SR %", "AE mm", "NS", "seconds"):
@@ -74,7 +77,6 @@ def run_demo(steps: int, out: Path, gif: bool = True) -> list[dict]:
     Console().print(table)
     print("A short sequence: the study evaluates 10,000 steps per policy (docs/study_v1/report.md).")
     if gif:
-        out.mkdir(parents=True, exist_ok=True)
         made = record_episode_gif(runs["jedp"], env_id, out / "demo.gif", steps=150, size=(360, 480))
         print(f"wrote {made}" if isinstance(made, Path) else made)
     return rows
