@@ -12,16 +12,14 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from jedp.report.rerender_study import _load_evals, _localize
+from jedp.report.rerender_study import stored_results
 from jedp.report.videos import record_videos
-from jedp.runs.folder import read_json
 from jedp.study.budgets import BUDGETS
 
 
 def main(argv: list[str] | None = None) -> int:
     for folder in map(Path, argv if argv is not None else sys.argv[1:]):
-        stored = read_json(folder / "results.json", "study results")
-        results, _ = _localize({"seeds": stored["seeds"]}, folder, _load_evals(folder / "evals"))
+        stored, results, _ = stored_results(folder)
         budget = BUDGETS[stored["info"]["budget"]]
         made = record_videos(folder, results, stored["info"], budget.video_steps, budget.video_size)
         print(f"{folder}: {', '.join(made)}")

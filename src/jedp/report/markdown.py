@@ -17,6 +17,7 @@ from jedp.report.stats import (
     Scores,
     cell,
     fmt_interval,
+    interval,
     iqm,
     method_text,
     min_p,
@@ -186,8 +187,9 @@ def key_findings(data: StudyData, claims: list) -> list[str]:
         )
         summary = ", ".join(f"{n} {w}" for w, n in counts.most_common())
         lines.append(f"> 1. The paper's {len(primary)} primary claims (Holm-adjusted): {summary}; {reach}.")
-    ranked = sorted(data.evaluated, key=lambda m: -np.nan_to_num(_mean_of(data, m), nan=-1.0))
-    table1_sr = ", ".join(f"{label(m)} {_mean_of(data, m):.1f} %" for m in ranked)
+    sr = {m: interval(data.scores(table1, m, "SR"))[0] for m in data.evaluated}
+    ranked = sorted(data.evaluated, key=lambda m: -np.nan_to_num(sr[m], nan=-1.0))
+    table1_sr = ", ".join(f"{label(m)} {sr[m]:.1f} %" for m in ranked)
     lines.append(f"> 2. Table I SR, mean over seeds: {table1_sr}.")
     agree = [c.claim for c in claims if c.p_for <= min_p(data.n_seeds)]
     disagree = [c.claim for c in claims if c.p_against <= min_p(data.n_seeds)]
@@ -199,11 +201,6 @@ def key_findings(data: StudyData, claims: list) -> list[str]:
             f"Every seed goes against it on: {'; '.join(disagree) or 'nothing'} (exploratory unless primary)."
         )
     return lines
-
-
-def _mean_of(data: StudyData, m: str) -> float:
-    values = data.scores(table1, m, "SR").finite
-    return float(np.mean(values)) if len(values) else float("nan")
 
 
 def markdown(

@@ -120,14 +120,21 @@ def _complete_info(info: dict, results: dict, envs: dict[str, str], figures: boo
     return info
 
 
+def stored_results(folder: Path) -> tuple[dict, dict, dict[str, str]]:
+    """A stored study folder's ``results.json``, its per-seed results with local run folders and recomputed
+    metrics, and the env id of each evaluation kind (what ``rerender`` and the GIF re-recording read)."""
+    stored = read_json(folder / "results.json", "study results")
+    results, envs = _localize({"seeds": stored["seeds"]}, folder, _load_evals(folder / "evals"))
+    return stored, results, envs
+
+
 def rerender(folder: str | Path, *, figures: bool | None = None) -> Path:
     """Render ``folder``'s report.md, report.html and figures again from its stored results; returns report.md.
 
     ``figures``: redraw the figures (default: where every run folder still holds its episode log).
     """
     folder = Path(folder)
-    stored = read_json(folder / "results.json", "study results")
-    results, envs = _localize({"seeds": stored["seeds"]}, folder, _load_evals(folder / "evals"))
+    stored, results, envs = stored_results(folder)
     runs = [r for s in results["seeds"] for r in s["runs"].values()]
     if figures is None:
         figures = all(has_episodes(r) for r in runs)

@@ -6,7 +6,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Protocol
 
-from jedp.runs.folder import read_json
+from jedp.runs.folder import read_json, read_summary
 from jedp.study.cost import StageCost, measured
 from jedp.study.stages import EVALUATE, Stage
 from jedp.study.state import Study
@@ -126,5 +126,4 @@ class StageRunner:
 
 def steps_done(run: Path) -> int:
     """Env steps a run folder's finished session recorded (0 while it has no summary)."""
-    summary = run / "summary.json"
-    return int(read_json(summary, "run summary")["num_timesteps"]) if summary.exists() else 0
+    return int(read_summary(run).get("num_timesteps", 0))

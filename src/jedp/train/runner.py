@@ -247,8 +247,9 @@ def train(
         ckpt = folder.latest_checkpoint(run_dir)
     else:
         validate_new_run(cfg)
-        cfg = fit_to_rollout(cfg, method_hyperparams(cfg))
-        run_dir = folder.create_run_dir(cfg, method_hyperparams(cfg), argv)
+        hp = method_hyperparams(cfg)
+        cfg = fit_to_rollout(cfg, hp)
+        run_dir = folder.create_run_dir(cfg, hp, argv)
         ckpt = None
     with FolderLock(run_dir):  # one writer per run folder: a second --resume of it is refused
         return _train_in(run_dir, cfg, ckpt, resume, progress_bar, on_start, on_step)
