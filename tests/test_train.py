@@ -14,12 +14,14 @@ import sys
 import time
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 import yaml
 
 from jedp.runs import read_episodes
 from jedp.runs.convergence import detect_convergence, smooth
+from jedp.runs.machine import machine_info
 from jedp.train import TrainConfig, train
 from jedp.train.adaptive_kl import AdaptiveKL, policy_entropy
 from jedp.train.hyperparams import load_hyperparams
@@ -65,7 +67,8 @@ def test_run_folder_contents(runs, method):
         assert (run / name).exists(), name
     cfg = yaml.safe_load((run / "config.yaml").read_text())
     assert cfg["train"]["method"] == method
-    assert cfg["versions"]["mujoco"] == "4.0.1"
+    assert cfg["versions"]["mujoco"] == mujoco.__version__
+    assert cfg["versions"]["cpu"] == machine_info()["cpu"] and cfg["versions"]["cores"] >= 1
     assert "train" in (run / "command.txt").read_text()
     summary = json.loads((run / "summary.json").read_text())
     assert summary["num_timesteps"] >= SHORT

@@ -17,6 +17,7 @@ from jedp.evaluate.rollout import Policy, run_sequence
 from jedp.methods import get_method
 from jedp.runs import folder
 from jedp.runs.config import check_steps
+from jedp.runs.machine import machine_info
 
 
 class TrainedPolicy:
@@ -136,6 +137,7 @@ def _run_and_write(
         "incomplete_steps": result.incomplete_steps,
         "seed": seed,
         "code_version": code_version(),
+        "machine": machine_info(),
         "distinct_tip_resolution_mm": DISTINCT_TIP_MM,
         "overall": summarize(episodes),
         "per_target": {str(k): v for k, v in per_target(episodes).items()},

@@ -26,6 +26,7 @@ from jedp.report.stats import (
 )
 from jedp.report.study_data import Getter, StudyData, label, table1, table2, vessel_finetuned, vessel_zero_shot
 from jedp.runs.learning import PLATEAU_DRIFT, PLATEAU_RANGE, THRESHOLDS, Learning
+from jedp.runs.machine import machine_line, tally_text
 
 METRICS = ("SR", "AE", "NS", "TL")
 
@@ -231,6 +232,9 @@ def markdown(
         f"{steps['finetune_steps']:,} fine-tuning steps, "
         f"{steps['eval_steps']:,}-step evaluation sequences), {info['seeds']} seed(s), "
         f"on {info['machine']}; wall time {info['wall_s_total'] / 60:.1f} min.",
+        "",
+        f"Evaluations made on: {tally_text(info['machines']) if 'machines' in info else machine_line(None)} "
+        "Bit-identical only on the same CPU model with the same MuJoCo, numpy and torch (README, Reproducibility).",
         "",
         *([info["revised"], ""] if info.get("revised") else []),
         *([info["rerendered"], ""] if info.get("rerendered") else []),

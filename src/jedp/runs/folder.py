@@ -105,20 +105,26 @@ def versions() -> dict[str, str]:
     import torch
 
     import jedp
+    from jedp.runs.machine import machine_info
 
     try:
         contrib = importlib.metadata.version("sb3-contrib")
     except importlib.metadata.PackageNotFoundError:
         contrib = "not installed"
+    machine = machine_info()
     return {
         "jedp": jedp.__version__,
         "mujoco": mujoco.__version__,
         "stable_baselines3": stable_baselines3.__version__,
         "sb3_contrib": contrib,
         "torch": str(torch.__version__),
+        "numpy": machine["numpy"],
         "gymnasium": gym.__version__,
         "python": platform.python_version(),
         "machine": f"{platform.platform()} ({os.cpu_count()} CPUs)",
+        # What decides a run's last bits (jedp.runs.machine): the CPU model beside the libraries above.
+        "cpu": machine["cpu"],
+        "cores": machine["cores"],
     }
 
 

@@ -264,7 +264,6 @@ class _ContactParams:
     friction: tuple[float, ...]
     solref: tuple[float, ...]
     solimp: tuple[float, ...]
-    solmix: float
     margin: float
     gap: float
     adhesion: float
@@ -279,7 +278,6 @@ class _ContactParams:
             tuple(g.friction),
             tuple(g.solref),
             tuple(g.solimp),
-            g.solmix,
             g.margin,
             g.gap,
             g.adhesion,
@@ -294,7 +292,6 @@ class _ContactParams:
             self.friction,
             self.solref,
             self.solimp,
-            self.solmix,
             self.margin,
             self.gap,
             self.adhesion,
@@ -302,10 +299,12 @@ class _ContactParams:
 
 
 def _mixed_contact(a: _ContactParams, b: _ContactParams) -> dict:
-    """The contact parameters MuJoCo 4.0 derives for geoms ``a`` and ``b``, as ``MjSpec.add_pair`` arguments.
+    """The contact parameters MuJoCo derives for geoms ``a`` and ``b``, as ``MjSpec.add_pair`` arguments.
 
     A higher priority decides condim, friction, solref and solimp; equal priorities take the larger condim
-    and friction and mix solref/solimp by solmix, which is reproduced exactly only when both sides agree.
+    and friction (``option.fricmix = max``, MuJoCo's default) and mix solref/solimp (4.0 weighted them by a
+    per-geom ``solmix``, which 4.1 removed for the global ``option.solmix``): the mix is reproduced exactly,
+    on every version, only when both sides agree.
     MuJoCo 4.0 adds the two margins and the two gaps (3.x took the larger), so each may be non-zero on one
     side at most, where both rules agree; adhesion must be zero. ValueError otherwise.
     """
@@ -318,8 +317,8 @@ def _mixed_contact(a: _ContactParams, b: _ContactParams) -> dict:
         w = a if a.priority > b.priority else b
         condim, friction, solref, solimp = w.condim, w.friction, list(w.solref), list(w.solimp)
     else:
-        if (a.solmix, a.solref, a.solimp) != (b.solmix, b.solref, b.solimp):
-            raise ValueError(f"{a.name!r} and {b.name!r} differ in solref/solimp/solmix: MuJoCo would mix them")
+        if (a.solref, a.solimp) != (b.solref, b.solimp):
+            raise ValueError(f"{a.name!r} and {b.name!r} differ in solref/solimp: MuJoCo would mix them")
         condim, friction = max(a.condim, b.condim), tuple(np.maximum(a.friction, b.friction))
         solref, solimp = list(a.solref), list(a.solimp)
     slide, spin, roll = friction

@@ -22,6 +22,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from jedp.runs.machine import machine_info
 from jedp.study.conditions import TABLE1, TABLE2
 from jedp.study.config import StudyConfig
 from jedp.study.executor import Executor, LocalExecutor
@@ -51,7 +52,7 @@ def study_session(
             progress.close()
         results = collect_results(stages, outputs)
         study.save()
-        yield results, study_info(config, study.wall_s_total(), progress.argv)
+        yield results, study_info(config, study.wall_s_total(), progress.argv, results.get("machines"))
 
 
 def run_study(
@@ -62,8 +63,13 @@ def run_study(
         return results, info
 
 
-def study_info(config: StudyConfig, wall_s_total: float, argv: list[str]) -> dict[str, Any]:
-    """What the report says about the study: settings, envs, conditions, machine, time, command."""
+def study_info(
+    config: StudyConfig, wall_s_total: float, argv: list[str], machines: list[dict[str, Any]] | None = None
+) -> dict[str, Any]:
+    """What the report says about the study: settings, envs, conditions, machine, time, command.
+
+    ``machine_info``: the machine writing the report; ``machines``: where the evaluations were made
+    (``collect_results``), which may be several when a study resumed elsewhere or ran on a Ray cluster."""
     return {
         "budget": config.budget,
         "budget_steps": asdict(config.steps),
@@ -74,6 +80,8 @@ def study_info(config: StudyConfig, wall_s_total: float, argv: list[str]) -> dic
         "transfer_env": config.transfer_env,
         "conditions": {"table1": TABLE1.to_dict(), "table2": [c.to_dict() for c in TABLE2]},
         "machine": f"{platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}",
+        "machine_info": machine_info(),
+        "machines": machines or [],
         "wall_s_total": wall_s_total,
         "command": " ".join(argv),
     }

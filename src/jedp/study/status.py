@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from jedp.runs.folder import latest_checkpoint, read_json
+from jedp.runs.machine import machine_info, machine_line, tally_machines, tally_text
 from jedp.study.conditions import TABLE1, TABLE2
 from jedp.study.config import StudyConfig
 from jedp.study.grid import FINETUNED, ZERO_SHOT, build_grid
@@ -217,6 +218,8 @@ def grid_lines(out: Path, state: dict[str, Any]) -> list[str]:
             f"- `{grid.name}`: {_grid_text(config)}: {progress}; "
             f"{minutes:.1f} min of study time over {len(grid.sessions)} session(s)."
         )
+    lines.append(f"- This machine: {machine_line(machine_info())}.")
+    lines.append(f"- Evaluations made on: {tally_text(_eval_machines(out, state))}")
     results = out / "results.json"
     if results.exists():
         info = read_json(results, "study results").get("info", {})
@@ -227,6 +230,16 @@ def grid_lines(out: Path, state: dict[str, Any]) -> list[str]:
             "study time (to its last stage)."
         )
     return lines
+
+
+def _eval_machines(out: Path, state: dict[str, Any]) -> list[dict[str, Any]]:
+    """Where the folder's finished evaluations were made (their JSONs' ``machine`` records)."""
+    records = []
+    for key, recorded in state.get("evals", {}).items():
+        path = _located(out, recorded, out / "evals" / f"{key}.json")
+        if path.exists():
+            records.append(read_json(path, "evaluation").get("machine"))
+    return tally_machines(records)
 
 
 def cost_lines(stages: Sequence[Stage], costs: dict[str, dict[str, Any]]) -> list[str]:
