@@ -31,11 +31,13 @@ from __future__ import annotations
 import argparse
 import time
 from dataclasses import replace
+from datetime import UTC, datetime
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from jedp.runs.machine import machine_info, machine_line
 from jedp.sim import materials
 from jedp.sim.physics import SimConfig
 from jedp.sim.robot import RobotConfig, add_robot
@@ -191,7 +193,9 @@ def main(argv: list[str] | None = None) -> None:
         f'{convergence}. The small residual of "sim vs chain" grows as (δ/L)² (it quarters when the load is '
         "halved): it is the geometric nonlinearity of a finite deflection, absent from the linear formulas.",
         "",
-        f"Wall time: {elapsed:.1f} s.",
+        f"Wall time: {elapsed:.1f} s. Made on {machine_line(machine_info())}, "
+        f"{datetime.now(UTC).strftime('%Y-%m-%d %H:%M UTC')}; "
+        "command: `PYTHONPATH=src python benchmarks/beam_validation.py`.",
         "",
     ]
     args.out.parent.mkdir(parents=True, exist_ok=True)

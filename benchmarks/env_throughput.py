@@ -65,6 +65,7 @@ class Result:
     mj_calls: int = 0
     mj_s: float = 0.0
     bare_mj_us: float = 0.0
+    replay_mj_us: float = 0.0
     substeps: int = 0
     mean_ncon: float = 0.0
     instrumented_wall_s: float = 0.0
@@ -81,6 +82,10 @@ class Result:
     @property
     def mj_us(self) -> float:
         return 1e6 * self.mj_s / max(self.mj_calls, 1)
+
+    def bound_ratio(self, mj_us: float) -> float:
+        """RL steps/s over the rate of ``substeps`` bare ``mj_step`` calls of ``mj_us`` each."""
+        return self.steps_per_s * self.substeps * mj_us * 1e-6
 
     @property
     def mj_share(self) -> float:
@@ -140,6 +145,61 @@ def bare_mj_step_us(env: gym.Env, n: int = 2000) -> float:
     dt = time.perf_counter() - t
     u.restore_state(snap)
     return 1e6 * dt / n
+
+
+class PeriodRecorder:
+    """Record every control period's rollout inputs (start state, warm start, per-substep controls) so that
+    ``replay_mj_step_us`` can time bare ``mj_step`` calls on exactly the states the env visited."""
+
+    def __init__(self) -> None:
+        self.periods: list[tuple] = []
+        self._orig = mujoco.rollout.Rollout.rollout
+
+    def __enter__(self) -> PeriodRecorder:
+        orig = self._orig
+
+        def recording(rollout, model, data, initial_state, control=None, *, control_spec, nstep, **kwargs):
+            warm = kwargs.get("initial_warmstart")
+            self.periods.append(
+                (
+                    model[0],
+                    np.array(initial_state[0]),
+                    None if warm is None else np.array(warm[0]),
+                    np.array(control[0]),
+                    int(control_spec),
+                )
+            )
+            return orig(rollout, model, data, initial_state, control, control_spec=control_spec, nstep=nstep, **kwargs)
+
+        mujoco.rollout.Rollout.rollout = recording
+        return self
+
+    def __exit__(self, *exc) -> None:
+        mujoco.rollout.Rollout.rollout = self._orig
+
+
+def replay_mj_step_us(periods: list[tuple]) -> float:
+    """Cost of ``mj_step`` on the recorded periods: each from its own start state and warm start, with its own
+    controls set before every substep (``mj_setState``, as the rollout does), in a scratch ``MjData``. The
+    physics bound on the same work as the env's, unlike a tight loop from one state (which, holding still,
+    can be cheaper per step than the states an episode visits)."""
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    step, set_state = mujoco.mj_step, mujoco.mj_setState
+    data: dict[int, mujoco.MjData] = {}
+    total, n = 0.0, 0
+    clock = time.perf_counter
+    for model, state0, warm, controls, spec in periods:
+        d = data.setdefault(id(model), mujoco.MjData(model))
+        set_state(model, d, state0, full)
+        if warm is not None:
+            d.qacc_warmstart[:] = warm
+        t = clock()
+        for row in controls:
+            set_state(model, d, row, spec)
+            step(model, d)
+        total += clock() - t
+        n += len(controls)
+    return 1e6 * total / max(n, 1)
 
 
 # ---------------------------------------------------------------- scenarios
@@ -224,6 +284,10 @@ def bench_env(env_id: str, steps: int, seed: int) -> list[Result]:
     res.mj_calls, res.mj_s, res.substeps = timer.calls, timer.seconds, substeps
     res.mean_ncon = timer.ncon / max(timer.calls, 1)
     res.bare_mj_us = bare_mj_step_us(env)
+    with PeriodRecorder() as recorder:
+        run_random(env, actions, seed)
+    res.replay_mj_us = replay_mj_step_us(recorder.periods)
+    del recorder
     results.append(res)
 
     pose = drive_into_wall(env, env_id, CONTACT_CABLE[env_id], seed)
@@ -239,6 +303,10 @@ def bench_env(env_id: str, steps: int, seed: int) -> list[Result]:
     res.mj_calls, res.mj_s, res.substeps = timer.calls, timer.seconds, substeps
     res.mean_ncon = timer.ncon / max(timer.calls, 1)
     res.bare_mj_us = bare_mj_step_us(env)
+    with PeriodRecorder() as recorder:
+        run_contact(env, pose, snapshot, steps, seed)
+    res.replay_mj_us = replay_mj_step_us(recorder.periods)
+    del recorder
     results.append(res)
     env.close()
     return results
@@ -322,16 +390,18 @@ def render_markdown(machine: dict[str, str], results: list[Result], profile: str
         *[f"| {k} | {v} |" for k, v in machine.items()],
         "",
         "| repeat | env | scenario | RL steps/s | ms / RL step | contact fraction | mean contacts "
-        "| MuJoCo µs / substep (in env) | mj_step µs (bare loop) | MuJoCo share of RL step "
+        "| MuJoCo µs / substep (in env) | mj_step µs (bare loop) | mj_step µs (replay) "
+        "| env / bound (bare loop) | env / bound (replay) | MuJoCo share of RL step "
         "| Python overhead / RL step (ms) | resets |",
-        "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in results:
         ms = 1e3 * r.wall_s / r.steps
         overhead_ms = 1e3 * (r.instrumented_wall_s - r.mj_s) / r.steps
         lines.append(
             f"| {r.repeat + 1} | {r.env_id} | {r.scenario} | {r.steps_per_s:.0f} | {ms:.3f} | {r.contact_fraction:.2f} "
-            f"| {r.mean_ncon:.1f} | {r.mj_us:.1f} | {r.bare_mj_us:.1f} | {r.mj_share:.0%} "
+            f"| {r.mean_ncon:.1f} | {r.mj_us:.1f} | {r.bare_mj_us:.1f} | {r.replay_mj_us:.1f} "
+            f"| **{r.bound_ratio(r.bare_mj_us):.2f}** | **{r.bound_ratio(r.replay_mj_us):.2f}** | {r.mj_share:.0%} "
             f"| {overhead_ms:.3f} | {r.resets} |"
         )
     lines += [
@@ -342,7 +412,11 @@ def render_markdown(machine: dict[str, str], results: list[Result], profile: str
         "* MuJoCo µs / substep (in env): the physics' `mujoco.rollout` calls (one per control period, all its "
         "substeps) and closing `mj_forward`s, timed in a second, identical run, per substep; the MuJoCo share is "
         "their total over that run's wall time, and the Python overhead is the rest of that run's time per RL step.",
-        "* mj_step µs (bare loop): 2000 `mj_step` calls in a tight loop from the case's final state.",
+        "* mj_step µs (bare loop): 2000 `mj_step` calls in a tight loop from the case's final state, controls held.",
+        "* mj_step µs (replay): the same run's control periods replayed as bare `mj_step` calls, each period from "
+        "its own start state and warm start with its own per-substep controls (`replay_mj_step_us`): the "
+        "physics of exactly the states the env visited, no env code.",
+        "* env / bound: RL steps/s over the rate of one RL step's substeps of bare `mj_step` (1 = no overhead).",
         "* contact fraction: steps whose observation has the contact flag (obs[14]) set.",
     ]
     for r in results:

@@ -82,6 +82,7 @@ def test_train_and_evaluate_from_the_command_line(trained_ppo, tmp_path):
     assert res["env_kwargs"]["young_modulus"] == 25000
     assert set(res["overall"]) >= {"SR", "AE", "NS", "TL", "TL_probe"}
     assert "code_version" in res
+    assert res["machine"]["cpu"] and res["machine"]["mujoco"] and res["machine"]["cores"] >= 1  # where it was made
 
 
 def test_evaluating_a_ppo_model_with_a_jedp_env_fails_clearly(trained_ppo, tmp_path):

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from jedp.runs.machine import machine_info, machine_line
 from jedp.study import (
     EVALUATE,
     FINETUNE,
@@ -72,6 +73,9 @@ def test_report_folder_is_complete(smoke):
     for heading in ("Claims, one by one", "Table I", "Table II", "Vessel", "Where every number comes from"):
         assert heading in md
     assert "paper SR / AE / NS / TL" in md
+    # Where it was made: every evaluation on this machine, named in the report.
+    here = machine_line(machine_info())
+    assert f"Evaluations made on: {here} (12 results)." in md
 
 
 def test_results_schema(smoke):
@@ -97,6 +101,8 @@ def test_results_schema(smoke):
     for path in evals.values():
         e = json.loads(Path(path).read_text())
         assert e["total_steps"] == 300 and e["steps_run"] == 300
+        assert e["machine"] == res["info"]["machine_info"]
+    assert res["info"]["machines"] == [{"machine": res["info"]["machine_info"], "results": len(evals)}]
 
 
 def test_videos_or_a_reason(smoke):

@@ -53,6 +53,8 @@ def test_markdown_has_a_table_per_seed_and_leaves_the_folder_as_it_was(tmp_path)
     text = status_markdown(out)
     assert (out / "state.json").read_bytes() == before
     assert "## seed 0" in text and "## seed 1" in text and "15.0 min of study time over 2 session(s)" in text
+    # Where the evaluations were made (this one predates machine records) and where status runs.
+    assert "- Evaluations made on: not recorded" in text and "- This machine: " in text
     seed0 = text.split("## seed 1")[0].splitlines()
     rows = {line.split("|")[1].strip(): line for line in seed0 if line.startswith("| ")}
     assert "| 75.0 |" in rows["ppo"] and "1,024 / " in rows["jedp"]

@@ -193,6 +193,7 @@ class EndoscopePhysics(_SensorReadings):
         self._ncontrol = mujoco.mj_stateSize(m, self._control_spec)
         self._nstate = mujoco.mj_stateSize(m, _FULL)
         self._counts: dict[int, np.ndarray] = {}
+        self._offsets: dict[tuple[int, float], np.ndarray] = {}
         # No actuator activations, mocap bodies, user data or plugins: the physics state is (time, qpos, qvel).
         self._state_is_time_qpos_qvel = self._nstate == 1 + m.nq + m.nv
         self._tip_sensor = slice(self._sens["tip_pos"][0], self._sens["tip_pos"][0] + 3)
@@ -248,6 +249,7 @@ class EndoscopePhysics(_SensorReadings):
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
+        self.__dict__.setdefault("_offsets", {})  # pickled before the cache existed (older resume states)
         self._rollout = mujoco.rollout.Rollout(nthread=0)
 
     # ---------------------------------------------------------------- state
@@ -301,8 +303,9 @@ class EndoscopePhysics(_SensorReadings):
         The servos' set-points then slew towards the command at the motors' top speeds during ``step``.
         """
         cfg = self.robot_cfg
-        self.pulls_mm[:] = np.clip(pulls_mm, 0.0, cfg.cable_max_mm)
-        self.insertion_mm = float(np.clip(insertion_mm, 0.0, cfg.insertion_max_mm))
+        # minimum/maximum rather than np.clip: the same numbers, a fifth of the call overhead (every RL step).
+        np.minimum(np.maximum(pulls_mm, 0.0), cfg.cable_max_mm, out=self.pulls_mm)
+        self.insertion_mm = min(max(float(insertion_mm), 0.0), cfg.insertion_max_mm)
         self._slewing = True
 
     @property
@@ -331,7 +334,7 @@ class EndoscopePhysics(_SensorReadings):
             return None
         err = self.actuation_mm - self.setpoint_mm
         reach = self._substep_counts(n)[:, None] * self._max_slew_mm
-        setpoints = self.setpoint_mm + np.clip(err, -reach, reach)
+        setpoints = self.setpoint_mm + np.minimum(np.maximum(err, -reach), reach)
         self.setpoint_mm = setpoints[-1].copy()
         self._slewing = bool((np.abs(err) > reach[-1]).any())
         return self._servo_ctrl(setpoints)
@@ -370,8 +373,10 @@ class EndoscopePhysics(_SensorReadings):
         if self._control_spec & mujoco.mjtState.mjSTATE_XFRC_APPLIED:
             xfrc = controls[:, m.nu + m.nv :].reshape(n, m.nbody, 6)
             link_pos = self.data.xpos[self.link_bodies].copy()
+        # The signals are a few numbers per substep (numpy keeps the GIL); their products with the basis are not.
+        signals = self.anatomy.wall_motion_signals(times)
         for chunk in _row_chunks(n, len(self.wall_dof)):
-            qfrc[chunk, self._wall_dofs] = self.anatomy.wall_motion_signals(times[chunk]) @ self._wall_load_basis
+            qfrc[chunk, self._wall_dofs] = signals[chunk] @ self._wall_load_basis
         if xfrc is not None:
             for chunk in _row_chunks(n, 3 * len(self.link_bodies)):
                 forces = self.anatomy.link_forces_n(times[chunk], link_pos)
@@ -388,8 +393,12 @@ class EndoscopePhysics(_SensorReadings):
         return counts
 
     def _substep_offsets(self, n: int) -> np.ndarray:
-        """Start times of the next ``n`` substeps relative to now."""
-        return (self._substep_counts(n) - 1.0) * self.model.opt.timestep
+        """Start times of the next ``n`` substeps relative to now (cached per time step)."""
+        key = (n, float(self.model.opt.timestep))
+        offsets = self._offsets.get(key)
+        if offsets is None:
+            offsets = self._offsets[key] = (self._substep_counts(n) - 1.0) * self.model.opt.timestep
+        return offsets
 
     def step(self, n_substeps: int | None = None) -> bool:
         """Advance ``n_substeps`` MuJoCo steps (default: one control period). Return False if unstable.
@@ -491,8 +500,8 @@ class EndoscopePhysics(_SensorReadings):
     def _check_stable(self) -> bool:
         """False (with ``unstable_reason`` set) after a MuJoCo warning or with a non-finite state."""
         d = self.data
-        raised = np.flatnonzero(d.warning.number)
-        if raised.size:
+        if d.warning.number.any():
+            raised = np.flatnonzero(d.warning.number)
             names = ", ".join(mujoco.mjtWarning(int(i)).name for i in raised)
             self.unstable_reason = f"MuJoCo warning {names} at t={d.time:.3f}s"
             return False

@@ -406,5 +406,5 @@ def cable_targets(rest_lengths_m: np.ndarray, pulls_mm: np.ndarray, slack_mm: fl
     """
     pulls = np.asarray(pulls_mm, float)  # (4,) or (n, 4): one row per substep
     net = pulls - pulls[..., list(ANTAGONIST)]
-    slack = np.clip(-net, 0.0, slack_mm)
+    slack = np.minimum(np.maximum(-net, 0.0), slack_mm)
     return rest_lengths_m - (net - slack) * 1e-3
