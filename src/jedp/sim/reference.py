@@ -7,8 +7,9 @@ and versions a reference was made with (``jedp.runs.machine.NUMERICS_KEYS``), a 
 bit for bit; elsewhere the tip path's first ``CROSS_HOST_STEPS`` steps must agree within ``CROSS_HOST_TOL_MM``
 (contact-rich episodes differ in the last bits between CPUs and MuJoCo versions, and contact amplifies them:
 MuJoCo 4.0.1 against 4.2.0 on one host, the tips of the probing case part by 1e-4 mm after 8 steps and by
-0.15 mm after 23, while the first 5 steps agree within 1e-7 mm in every case). ``scripts/make_reference_trajectories.py``
-writes the references; ``tests/test_reference_trajectories.py`` checks them.
+0.15 mm after 23, while the first 5 steps agree within 1e-7 mm in every case).
+``scripts/make_reference_trajectories.py`` writes the references; ``tests/test_reference_trajectories.py``
+checks them.
 """
 
 from __future__ import annotations
