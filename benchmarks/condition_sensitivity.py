@@ -41,6 +41,7 @@ import jedp
 from jedp.anatomies.registry import anatomy_of_env
 from jedp.controllers import make_controller
 from jedp.envs.layout import ACTION_LIMIT
+from jedp.runs.machine import machine_info, machine_line
 from jedp.sim.anatomy import wall_geom_ids
 from jedp.study.conditions import TABLE2
 
@@ -276,7 +277,7 @@ def main() -> None:
         f"# Condition sensitivity: {env_id}",
         "",
         f"`python benchmarks/condition_sensitivity.py {' '.join(sys.argv[1:])}`".replace(" `", "`"),
-        f"on {platform.platform()}, {platform.processor() or 'cpu'}, Python {platform.python_version()}, "
+        f"on {machine_line(machine_info())} ({platform.platform()}), Python {platform.python_version()}, "
         f"MuJoCo {mujoco.__version__}, jedp {jedp.__version__}; {datetime.now(UTC):%Y-%m-%d %H:%M} UTC; "
         f"{wall / 60:.1f} min. {'Trained run: ' + args.run + '. ' if args.run else ''}"
         f"{len(episodes)} episodes per condition (targetlist_B x {args.seeds} seeds, the "

@@ -83,6 +83,13 @@ def committed_sr(study: Path, method: str, seed: int) -> float | None:
     return json.loads(path.read_text())["overall"]["SR"] if path.exists() else None
 
 
+def _change_sd(a: dict, b: dict) -> float:
+    """Binomial SD (points) of the difference of two independent SR estimates at the runs' pooled rate."""
+    p = (a["SR"] + b["SR"]) / 200.0
+    n = (a["episodes"] + b["episodes"]) / 2.0
+    return 100.0 * (2.0 * p * (1.0 - p) / n) ** 0.5
+
+
 def render(committed: Path) -> None:
     from jedp.runs.machine import machine_line
 
@@ -107,12 +114,13 @@ def render(committed: Path) -> None:
         f"* Committed: `docs/study_v1/evals` (MuJoCo 4.0.1, made on the study's host,"
         f" {'an Intel Xeon' if 'Intel' not in data[old]['machine']['cpu'] else 'another host'}).",
         "",
-        f"| method | seed | SR committed | SR {old} | SR {new} | change {old} → {new} (points) |",
-        "|---|---:|---:|---:|---:|---:|",
+        f"| method | seed | SR committed | SR {old} | SR {new} | change {old} → {new} (points) "
+        "| binomial SD of a change (points) |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     summary = []
     for method, label in METHODS.items():
-        changes, srs_old = [], []
+        changes, srs_old, sds = [], [], []
         seeds = sorted(
             int(k.split("_s")[1])
             for k in data[old]["results"]
@@ -123,17 +131,27 @@ def render(committed: Path) -> None:
             c = committed_sr(committed, method, seed)
             changes.append(b["SR"] - a["SR"])
             srs_old.append(a["SR"])
+            sds.append(_change_sd(a, b))
             lines.append(
                 f"| {label} | {seed} | {'' if c is None else f'{c:.1f}'} | {a['SR']:.1f} | {b['SR']:.1f} |"
-                f" {b['SR'] - a['SR']:+.1f} |"
+                f" {b['SR'] - a['SR']:+.1f} | {sds[-1]:.1f} |"
             )
         if len(seeds) >= 2:
             summary.append(
                 f"* {label}: |change| mean {statistics.fmean(abs(x) for x in changes):.1f} points, largest"
                 f" {max(abs(x) for x in changes):.1f}, mean change {statistics.fmean(changes):+.1f}; seed-to-seed SD"
-                f" of SR on {old}: {statistics.stdev(srs_old):.1f} points ({len(seeds)} seeds)."
+                f" of SR on {old}: {statistics.stdev(srs_old):.1f} points ({len(seeds)} seeds); |change| / binomial SD:"
+                f" {', '.join(f'{abs(x) / sd:.1f}' for x, sd in zip(changes, sds, strict=True))}."
             )
-    lines += ["", *summary, ""]
+    lines += [
+        "",
+        *summary,
+        "* Binomial SD of a change: sqrt(2 p (1 - p) / n) with p the mean SR of the two runs and n their mean"
+        " episode count: how much two independent draws of the same policy's episodes would differ. Each"
+        " contact-rich episode is path-dependent, so a different last bit (another MuJoCo, another CPU) re-draws"
+        " which episodes succeed: a change of about this size is what such a re-draw gives, not a change of physics.",
+        "",
+    ]
     OUT_MD.write_text("\n".join(lines))
     print(OUT_MD.read_text())
 

@@ -224,11 +224,13 @@ def main() -> None:
                 f"({min(ratios[(*c, n, r, v)]):.2f}-{max(ratios[(*c, n, r, v)]):.2f}) "
                 f"| >= {GOAL[method]} ({verdict}) |"
             )
+    from jedp.runs.machine import machine_info, machine_line
+
     lines = [
         "# Training throughput against the physics bound",
         "",
-        f"Machine: {platform.platform()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, MuJoCo "
-        f"{mujoco.__version__}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. Training: `jedp train` "
+        f"Machine: {machine_line(machine_info())} ({platform.platform()}, Python {platform.python_version()}, "
+        f"MuJoCo {mujoco.__version__}); {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}. Training: `jedp train` "
         "with hyperparameters jedp/data/ppo.yml (10 epochs, batch 256; n_steps "
         + (f"{args.rollout_size} / envs per env" if args.rollout_size else f"{_n_steps(args.envs[0])} per env")
         + f"), {args.steps} steps for PPO-RL and {max(2048, args.steps // 3)} for JEDP-RL. "
