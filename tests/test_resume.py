@@ -122,8 +122,11 @@ def test_sigkilled_training_resumes_bit_for_bit(tmp_path, method):
     assert json.loads((run / "summary.json").read_text())["wall_s_total"] >= wall_before
 
 
-def test_sigterm_checkpoints_after_the_update_and_exits_cleanly(tmp_path):
-    proc = start_training(tmp_path, "--method", "ppo", "--steps", "100000", "--checkpoint-every", "100000")
+@pytest.mark.parametrize("envs", [(), ("--n-envs", "2", "--vec-env", "subproc")], ids=["one-env", "subproc"])
+def test_sigterm_checkpoints_after_the_update_and_exits_cleanly(tmp_path, envs):
+    """SIGTERM to the whole process group (what a terminal's Ctrl-C or ``kill -- -PGID`` does): subprocess env
+    workers ignore it, so the training can still take their envs' states into the checkpoint."""
+    proc = start_training(tmp_path, "--method", "ppo", "--steps", "100000", "--checkpoint-every", "100000", *envs)
     run = wait_for(lambda: next((p.parent for p in tmp_path.glob("*/episodes.csv") if read_episodes(p)), None))
     os.killpg(proc.pid, signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
@@ -133,7 +136,7 @@ def test_sigterm_checkpoints_after_the_update_and_exits_cleanly(tmp_path):
     assert last.startswith("jedp train: interrupted: SIGTERM: checkpoint saved at step ")
     assert f"--resume {run}" in last
     meta = json.loads((run / "checkpoints" / "latest.json").read_text())
-    # Taken between rollouts: a whole number of rollouts (n_steps 512 x 1 env), none of them lost.
+    # Taken between rollouts: a whole number of rollouts (n_steps 512 x 1 or 2 envs), none of them lost.
     assert meta["num_timesteps"] > 0 and meta["num_timesteps"] % 512 == 0 and meta["exact"]
     assert max(r["step"] for r in read_episodes(run / "episodes.csv")) <= meta["num_timesteps"]
     assert f"checkpoint saved at step {meta['num_timesteps']} " in last

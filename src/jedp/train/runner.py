@@ -47,14 +47,27 @@ def make_env(env_id: str, method: str, env_kwargs: dict[str, Any], jacobian: dic
     return SnapshotEnv(env)
 
 
+def make_worker_env(env_id: str, method: str, env_kwargs: dict[str, Any], jacobian: dict[str, Any]) -> gym.Env:
+    """``make_env`` in a ``SubprocVecEnv`` worker, which then ignores SIGINT and SIGTERM: the training process
+    turns them into a checkpoint, which needs its workers alive to hand over their envs' states, and a
+    terminal's Ctrl-C (or ``kill`` of the process group) reaches every process. The workers still end with the
+    training: SB3 closes them, and a worker whose training died reads EOF on its pipe and exits."""
+    import signal
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+    return make_env(env_id, method, env_kwargs, jacobian)
+
+
 def make_vec_env(cfg: TrainConfig, n_envs: int | None = None, seed: int | None = None):
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     from jedp.train.thread_vec_env import ThreadVecEnv
 
     n = n_envs or cfg.n_envs
-    fns = [partial(make_env, cfg.env_id, cfg.method, cfg.env_kwargs, cfg.jacobian) for _ in range(n)]
     kind = cfg.vec_env if cfg.vec_env != "auto" else ("thread" if n > 1 else "dummy")
+    factory = make_worker_env if kind == "subproc" else make_env
+    fns = [partial(factory, cfg.env_id, cfg.method, cfg.env_kwargs, cfg.jacobian) for _ in range(n)]
     venv = {"thread": ThreadVecEnv, "subproc": SubprocVecEnv, "dummy": DummyVecEnv}[kind](fns)
     venv.seed(cfg.seed if seed is None else seed)
     return venv
