@@ -256,8 +256,8 @@ def test_thread_vec_env_matches_the_sequential_one(method):
     assert results["dummy"][1].any(), "the run should cross an episode end"
     for kind in ("thread", "subproc"):
         for a, b in zip(results["dummy"][0], results[kind][0], strict=True):
-            # SubprocVecEnv stacks rewards as float64, DummyVecEnv stores float32: compare in float32.
-            np.testing.assert_array_equal(np.asarray(a, np.float32), np.asarray(b, np.float32))
+            assert np.asarray(a).dtype == np.asarray(b).dtype  # rewards too: float32 (SubprocVecEnv32)
+            np.testing.assert_array_equal(a, b)
         np.testing.assert_array_equal(results["dummy"][1], results[kind][1])
 
 
@@ -282,6 +282,29 @@ def test_thread_vec_env_raises_what_a_step_raises(bad_env):
 def test_invalid_vec_env_is_rejected():
     with pytest.raises(ValueError, match="vec_env"):
         TrainConfig(vec_env="mpi")
+
+
+@pytest.mark.parametrize("method", ["ppo", "jedp"])
+def test_lockstep_training_on_subprocess_workers_equals_the_threaded_one(tmp_path, method):
+    """The same seed trains the same policy and episode curve on worker processes as on threads."""
+    from test_resume import episode_rows
+
+    runs = {
+        kind: train(
+            TrainConfig(method=method, steps=1024, n_envs=2, vec_env=kind, out=str(tmp_path / kind), seed=2),
+            progress_bar=False,
+        )
+        for kind in ("thread", "subproc")
+    }
+
+    def params(run):
+        from stable_baselines3 import PPO
+
+        model = PPO.load(run / "model.zip", device="cpu")
+        return np.concatenate([p.detach().numpy().ravel() for p in model.policy.parameters()])
+
+    np.testing.assert_array_equal(params(runs["thread"]), params(runs["subproc"]))
+    assert episode_rows(runs["thread"]) == episode_rows(runs["subproc"])
 
 
 def test_subprocess_vec_env_still_trains(tmp_path):

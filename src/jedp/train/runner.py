@@ -60,15 +60,15 @@ def make_worker_env(env_id: str, method: str, env_kwargs: dict[str, Any], jacobi
 
 
 def make_vec_env(cfg: TrainConfig, n_envs: int | None = None, seed: int | None = None):
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from jedp.train.thread_vec_env import ThreadVecEnv
+    from jedp.train.thread_vec_env import SubprocVecEnv32, ThreadVecEnv
 
     n = n_envs or cfg.n_envs
     kind = cfg.vec_env if cfg.vec_env != "auto" else ("thread" if n > 1 else "dummy")
     factory = make_worker_env if kind == "subproc" else make_env
     fns = [partial(factory, cfg.env_id, cfg.method, cfg.env_kwargs, cfg.jacobian) for _ in range(n)]
-    venv = {"thread": ThreadVecEnv, "subproc": SubprocVecEnv, "dummy": DummyVecEnv}[kind](fns)
+    venv = {"thread": ThreadVecEnv, "subproc": SubprocVecEnv32, "dummy": DummyVecEnv}[kind](fns)
     venv.seed(cfg.seed if seed is None else seed)
     return venv
 

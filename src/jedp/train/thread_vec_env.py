@@ -22,7 +22,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 
@@ -91,3 +91,13 @@ def step_and_reset(env: gym.Env, action) -> tuple[Any, float, bool, dict, dict |
         info["terminal_observation"] = obs
         obs, reset_info = env.reset()
     return obs, reward, done, info, reset_info
+
+
+class SubprocVecEnv32(SubprocVecEnv):
+    """SB3's ``SubprocVecEnv`` (one worker process per env) returning rewards as ``float32``, as ``DummyVecEnv``
+    and ``ThreadVecEnv`` do: ``VecNormalize``'s running return then adds in the same precision, so a lockstep
+    training on subprocess workers is the threaded one bit for bit (a test), only without sharing one GIL."""
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = super().step_wait()
+        return obs, rewards.astype(np.float32), dones, infos
