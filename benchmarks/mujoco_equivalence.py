@@ -91,6 +91,9 @@ def _change_sd(a: dict, b: dict) -> float:
 
 
 def render(committed: Path) -> None:
+    import numpy as np
+
+    from jedp.report.stats import t_interval
     from jedp.runs.machine import machine_line
 
     data = {p.stem: json.loads(p.read_text()) for p in OUT_DIR.glob("*.json")}
@@ -120,7 +123,7 @@ def render(committed: Path) -> None:
     ]
     summary = []
     for method, label in METHODS.items():
-        changes, srs_old, sds = [], [], []
+        changes, srs_old, sds, same_as_committed = [], [], [], []
         seeds = sorted(
             int(k.split("_s")[1])
             for k in data[old]["results"]
@@ -129,6 +132,8 @@ def render(committed: Path) -> None:
         for seed in seeds:
             a, b = data[old]["results"][f"{method}_s{seed}"], data[new]["results"][f"{method}_s{seed}"]
             c = committed_sr(committed, method, seed)
+            if c is not None:
+                same_as_committed.append(abs(c - a["SR"]) < 1e-9)
             changes.append(b["SR"] - a["SR"])
             srs_old.append(a["SR"])
             sds.append(_change_sd(a, b))
@@ -137,11 +142,15 @@ def render(committed: Path) -> None:
                 f" {b['SR'] - a['SR']:+.1f} | {sds[-1]:.1f} |"
             )
         if len(seeds) >= 2:
+            lo, hi = t_interval(np.array(changes))
             summary.append(
                 f"* {label}: |change| mean {statistics.fmean(abs(x) for x in changes):.1f} points, largest"
-                f" {max(abs(x) for x in changes):.1f}, mean change {statistics.fmean(changes):+.1f}; seed-to-seed SD"
+                f" {max(abs(x) for x in changes):.1f}, mean change {statistics.fmean(changes):+.1f}"
+                f" [{lo:+.1f}, {hi:+.1f}] (95 % t-interval over seeds); seed-to-seed SD"
                 f" of SR on {old}: {statistics.stdev(srs_old):.1f} points ({len(seeds)} seeds); |change| / binomial SD:"
                 f" {', '.join(f'{abs(x) / sd:.1f}' for x, sd in zip(changes, sds, strict=True))}."
+                f" The committed evaluation (another host, {old}) equals this host's {old} one for"
+                f" {sum(same_as_committed)} of {len(same_as_committed)} seeds."
             )
     lines += [
         "",
