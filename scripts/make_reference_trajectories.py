@@ -1,4 +1,4 @@
-"""Record the reference trajectories of ``jedp.sim.reference`` on this machine into tests/data.
+"""Record the reference trajectories of ``jedp.evaluate.reference`` on this machine into tests/data.
 
 Run after a change that is meant to move trajectories (a new MuJoCo, a physics change in v0 or v1: say so in
 the commit), never to make a failing bit-for-bit test pass. References are kept per machine and versions
@@ -14,8 +14,8 @@ import os
 from datetime import UTC, datetime
 from pathlib import Path
 
+from jedp.evaluate.reference import CASES, case_key, reference_trajectory
 from jedp.runs.machine import NUMERICS_KEYS, machine_info, machine_line
-from jedp.sim.reference import CASES, case_key, reference_trajectory
 
 OUT = Path(__file__).resolve().parents[1] / "tests" / "data" / "reference_trajectories.json"
 

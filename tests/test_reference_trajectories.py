@@ -1,5 +1,5 @@
 """v0 and v1 keep their physics: reference trajectories bit for bit on the machine they were made on, and
-within 0.1 um over their first steps on any other (``jedp.sim.reference``)."""
+within 0.1 um over their first steps on any other (``jedp.evaluate.reference``)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from jedp.evaluate.reference import CASES, CROSS_HOST_STEPS, CROSS_HOST_TOL_MM, case_key, reference_trajectory
 from jedp.runs.machine import NUMERICS_KEYS, machine_info
-from jedp.sim.reference import CASES, CROSS_HOST_STEPS, CROSS_HOST_TOL_MM, case_key, reference_trajectory
 
 REFERENCES = json.loads((Path(__file__).parent / "data" / "reference_trajectories.json").read_text())
 
