@@ -33,6 +33,7 @@ def main() -> None:
         "machine": machine_line(machine),
         "date": datetime.now(UTC).strftime("%Y-%m-%d"),
         "sha256": {c: v["sha256"] for c, v in cases.items()},
+        "sha256_seen": {c: v["sha256_seen"] for c, v in cases.items()},
     }
     data["machines"] = [m for m in data["machines"] if m["numerics"] != key] + [entry]
     if "tip_mm" not in data or any(c not in data["tip_mm"] for c in cases):

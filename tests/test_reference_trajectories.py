@@ -42,4 +42,7 @@ def test_trajectory_is_bit_identical_on_the_reference_machine(trajectory):
             "no bit-exact reference for this CPU and these versions "
             "(make one with scripts/make_reference_trajectories.py on a known-good commit)"
         )
-    assert traj["sha256"] == ref["sha256"][key], f"{key} differs from the reference made on {ref['machine']}"
+    assert traj["sha256"] == ref["sha256"][key], (
+        f"{key}: the physics differs from the reference made on {ref['machine']}"
+    )
+    assert traj["sha256_seen"] == ref["sha256_seen"][key], f"{key}: observations, rewards or infos differ"

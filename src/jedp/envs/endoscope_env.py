@@ -309,7 +309,7 @@ class EndoscopeEnv(gym.Env):
             "progress": w["progress"] * (prev_d - d),
             "step": -w["step"],
             "path": -w["path"] * (phys.tip_path_mm - path_before),
-            "contact": -w["contact"] * float(np.linalg.norm(phys.contact_force_n)),
+            "contact": -w["contact"] * _norm(phys.contact_force_n),
             "success": w["success"] if success else 0.0,
         }
         reward = float(sum(terms.values()))
@@ -414,19 +414,20 @@ class EndoscopeEnv(gym.Env):
             raise ValueError(
                 f"action must be finite, got {a.tolist()} (non-finite at index {bad}; NaN/inf in the policy output?)"
             )
-        return np.clip(a, -ACTION_LIMIT, ACTION_LIMIT) if clip else a
+        # minimum/maximum: np.clip's numbers at a fraction of its call overhead (every step).
+        return np.minimum(np.maximum(a, -ACTION_LIMIT), ACTION_LIMIT) if clip else a
 
     def _sample_decision_tip(self) -> None:
         """Add the tip's displacement since the previous decision to ``path_per_decision_mm``."""
         tip = self.physics.tip_pos_mm.copy()
         if self._decision_tip_mm is not None:  # None only in an env unpickled from before this existed
-            self.path_per_decision_mm += float(np.linalg.norm(tip - self._decision_tip_mm))
+            self.path_per_decision_mm += _norm(tip - self._decision_tip_mm)
         self._decision_tip_mm = tip
 
     def _distance_to_target(self) -> float:
         if self._anchor is not None:
             self._update_target()
-        return float(np.linalg.norm(self.physics.tip_pos_mm - self._target))
+        return _norm(self.physics.tip_pos_mm - self._target)
 
     def _observe(self, end: PeriodEnd | None = None) -> np.ndarray:
         """The observation now, or at a period's ``end`` read by ``EndoscopePhysics.step_increments``."""
@@ -448,7 +449,7 @@ class EndoscopeEnv(gym.Env):
         obs[k + 11] = 1.0 if p.in_contact else 0.0
         if not np.isfinite(obs).all():
             np.nan_to_num(obs, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
-        np.clip(obs, self._obs_low, self._obs_high, out=obs)
+        np.minimum(np.maximum(obs, self._obs_low, out=obs), self._obs_high, out=obs)  # np.clip's numbers
         self._last_obs = obs
         return obs.copy()
 
@@ -598,3 +599,9 @@ class AnatomyEnv(EndoscopeEnv):
         kwargs.setdefault("targets_file", entry.targets_path())
         anatomy = entry.make(peristalsis_scale=peristalsis_scale, tissue_young_modulus=tissue_young_modulus)
         super().__init__(anatomy, **kwargs)
+
+
+def _norm(v: np.ndarray) -> float:
+    """``float(np.linalg.norm(v))`` for a float64 vector, bit for bit (numpy computes ``sqrt(v @ v)``), without
+    its call overhead (three per step)."""
+    return math.sqrt(float(v.dot(v)))

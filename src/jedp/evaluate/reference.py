@@ -2,7 +2,8 @@
 
 ``reference_trajectory(env_id)`` resets the env (seed 0) and steps ``REFERENCE_STEPS`` uniform random actions
 (numpy seed 0), with JEDP-RL's probing on when ``probing`` (its physical probes run between the steps). It
-returns a SHA-256 over every step's ``(time, qpos, qvel)`` bytes and the tip's path (mm). On the machine
+returns a SHA-256 over every step's ``(time, qpos, qvel)`` bytes, one over what the learner sees (observation,
+reward, and the info's distance, path lengths and tip), and the tip's path (mm). On the machine
 and versions a reference was made with (``jedp.runs.machine.NUMERICS_KEYS``), a trajectory must match it
 bit for bit; elsewhere the tip path's first ``CROSS_HOST_STEPS`` steps must agree within ``CROSS_HOST_TOL_MM``
 (contact-rich episodes differ in the last bits between CPUs and MuJoCo versions, and contact amplifies them:
@@ -41,7 +42,8 @@ def case_key(env_id: str, probing: bool) -> str:
 
 
 def reference_trajectory(env_id: str, probing: bool = False) -> dict[str, Any]:
-    """``{"sha256": ..., "tip_mm": [[x, y, z], ...]}`` of the reference action sequence in ``env_id``."""
+    """``{"sha256": ..., "sha256_seen": ..., "tip_mm": [[x, y, z], ...]}`` of the reference action sequence in
+    ``env_id``."""
     import jedp  # noqa: F401  (registers the envs)
     from jedp.methods import get_method
 
@@ -49,15 +51,19 @@ def reference_trajectory(env_id: str, probing: bool = False) -> dict[str, Any]:
     env.reset(seed=0)
     u = env.unwrapped
     rng = np.random.default_rng(0)
-    digest = hashlib.sha256()
+    digest, seen = hashlib.sha256(), hashlib.sha256()
     tips = []
     for action in rng.uniform(-1.0, 1.0, (REFERENCE_STEPS, 5)).astype(np.float32):
-        _, _, terminated, truncated, _ = env.step(action)
+        obs, reward, terminated, truncated, info = env.step(action)
         d = u.data
         for arr in (np.array([d.time]), d.qpos, d.qvel):
             digest.update(np.ascontiguousarray(arr, dtype=np.float64).tobytes())
+        seen.update(np.ascontiguousarray(obs).tobytes())
+        keys = ("distance_mm", "path_length_mm", "path_per_decision_mm", "probe_path_mm")
+        numbers = [reward, *(info[k] for k in keys), *info["tip_mm"]]
+        seen.update(np.array(numbers, dtype=np.float64).tobytes())
         tips.append([float(x) for x in u.physics.tip_pos_mm])
         if terminated or truncated:
             env.reset()
     env.close()
-    return {"sha256": digest.hexdigest(), "tip_mm": tips}
+    return {"sha256": digest.hexdigest(), "sha256_seen": seen.hexdigest(), "tip_mm": tips}

@@ -9,6 +9,7 @@ saves/restores the full physics state. It knows nothing about targets or rewards
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -375,7 +376,7 @@ class EndoscopePhysics(_SensorReadings):
             link_pos = self.data.xpos[self.link_bodies].copy()
         # The signals are a few numbers per substep (numpy keeps the GIL); their products with the basis are not.
         signals = self.anatomy.wall_motion_signals(times)
-        for chunk in _row_chunks(n, len(self.wall_dof)):
+        for chunk in _row_chunks(n, len(self.wall_dof)):  # cached: a tuple of slices per (rows, width)
             qfrc[chunk, self._wall_dofs] = signals[chunk] @ self._wall_load_basis
         if xfrc is not None:
             for chunk in _row_chunks(n, 3 * len(self.link_bodies)):
@@ -540,11 +541,11 @@ def _path_length_mm(tips: np.ndarray) -> float:
     return float(np.sqrt((seg * seg).sum(axis=1)).sum()) * 1e3
 
 
-def _row_chunks(n_rows: int, row_width: int, max_elements: int = 480) -> Iterator[slice]:
+@functools.cache
+def _row_chunks(n_rows: int, row_width: int, max_elements: int = 480) -> tuple[slice, ...]:
     """Slices of at most ``max_elements`` elements over ``n_rows`` rows (numpy keeps the GIL below 500)."""
     rows = max(1, max_elements // max(row_width, 1))
-    for i in range(0, n_rows, rows):
-        yield slice(i, min(n_rows, i + rows))
+    return tuple(slice(i, min(n_rows, i + rows)) for i in range(0, n_rows, rows))
 
 
 def bend_angle_deg(physics: EndoscopePhysics) -> float:

@@ -77,6 +77,7 @@ CABLE_ANGLES = (0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi)
 CABLE_NAMES = ("C1", "C2", "C3", "C4")
 #: Index of the antagonist of each cable (C1<->C3, C2<->C4).
 ANTAGONIST = (2, 3, 0, 1)
+_ANTAGONIST_INDEX = np.array(ANTAGONIST)  # a fancy index built once, not per call
 
 ROBOT_CONTYPE = 1
 ROBOT_CONAFFINITY = 2
@@ -405,6 +406,6 @@ def cable_targets(rest_lengths_m: np.ndarray, pulls_mm: np.ndarray, slack_mm: fl
     (two length-controlled antagonists would lock the joint).
     """
     pulls = np.asarray(pulls_mm, float)  # (4,) or (n, 4): one row per substep
-    net = pulls - pulls[..., list(ANTAGONIST)]
+    net = pulls - pulls[..., _ANTAGONIST_INDEX]
     slack = np.minimum(np.maximum(-net, 0.0), slack_mm)
     return rest_lengths_m - (net - slack) * 1e-3
