@@ -3,8 +3,9 @@
 The physics runs each control period as one ``mujoco.rollout`` call, which releases the GIL, and most of
 an RL step is spent inside it, so threads run the environments' physics in parallel on all cores just as
 SB3's ``SubprocVecEnv`` does, but without pipes, pickling or worker processes: observations and infos never
-leave the process. On the 2-core reference machine this trains PPO-RL ~1.1x faster than ``SubprocVecEnv``
-with the same number of envs, and JEDP-RL about as fast (``benchmarks/train_throughput.py`` times both).
+leave the process. On the 2-core development VM (MuJoCo 4.2) lockstep training on threads reaches 0.54 (PPO-RL)
+and 0.72 (JEDP-RL) of the two-process bound on Stomach-v1 against 0.50 and 0.59 on ``SubprocVecEnv32``
+workers, with the same results (``benchmarks/results/train_throughput.md``).
 
 The threads take the envs from one queue per step, so with more envs than threads no thread idles behind a
 fixed share while another still has a slow (contact-rich) step to run.
