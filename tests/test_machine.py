@@ -14,7 +14,7 @@ def test_machine_info_names_the_cpu_cores_and_the_libraries_that_decide_the_last
     info = machine_info()
     assert set(NUMERICS_KEYS) <= set(info) and info["cores"] >= 1 and info["usable_cores"] >= 1
     assert info["mujoco"] == mujoco.__version__ and info["numpy"] == np.__version__
-    assert info["cpu"] and info["cpu"] != "unknown"
+    assert info["cpu"] and info["cpu"] != "unknown" and info["cpu_features"]
     json.dumps(info)  # JSON-ready
     line = machine_line(info)
     assert info["cpu"] in line and f"MuJoCo {mujoco.__version__}" in line and "torch" in line
@@ -25,6 +25,7 @@ def test_numerics_differ_names_what_breaks_bit_identity():
     a = machine_info()
     assert numerics_differ(a, dict(a)) == []
     assert numerics_differ(a, {**a, "cpu": "Intel(R) Xeon(R) Processor", "mujoco": "4.0.1"}) == ["cpu", "mujoco"]
+    assert numerics_differ(a, {**a, "cpu_features": a["cpu_features"] + " AVX512F"}) == ["cpu_features"]
     assert numerics_differ(a, None) == list(NUMERICS_KEYS)
 
 

@@ -14,8 +14,10 @@ import sys
 from importlib import metadata
 from typing import Any
 
-#: The fields that must agree for two results to be comparable bit for bit.
-NUMERICS_KEYS = ("cpu", "mujoco", "numpy", "torch")
+#: The fields that must agree for two results to be comparable bit for bit. ``cpu_features``: the SIMD
+#: extensions numpy dispatches its kernels on (sin, cos, exp, ... differ in the last bit between them), since a
+#: virtual machine's CPU model string ("AMD EPYC") can hide different generations.
+NUMERICS_KEYS = ("cpu", "cpu_features", "mujoco", "numpy", "torch")
 
 
 def _cpu_model() -> str:
@@ -52,9 +54,26 @@ def _version(module: str, dist: str | None = None) -> str:
         return "not installed"
 
 
+def _cpu_features() -> str:
+    """The CPU's SIMD extensions as numpy detects them (what its runtime dispatch chooses from)."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__ as features
+    except ImportError:  # numpy < 2
+        try:
+            from numpy.core._multiarray_umath import __cpu_features__ as features
+        except ImportError:
+            return "unknown"
+    return " ".join(sorted(name for name, present in features.items() if present)) or "none"
+
+
 @functools.cache
 def _static_info() -> dict[str, Any]:
-    return {"cpu": _cpu_model(), "platform": platform.platform(), "python": platform.python_version()}
+    return {
+        "cpu": _cpu_model(),
+        "cpu_features": _cpu_features(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+    }
 
 
 def machine_info() -> dict[str, Any]:
