@@ -34,7 +34,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 
 import jedp
@@ -278,7 +277,7 @@ def main() -> None:
         "",
         f"`python benchmarks/condition_sensitivity.py {' '.join(sys.argv[1:])}`".replace(" `", "`"),
         f"on {machine_line(machine_info())} ({platform.platform()}), Python {platform.python_version()}, "
-        f"MuJoCo {mujoco.__version__}, jedp {jedp.__version__}; {datetime.now(UTC):%Y-%m-%d %H:%M} UTC; "
+        f"jedp {jedp.__version__}; {datetime.now(UTC):%Y-%m-%d %H:%M} UTC; "
         f"{wall / 60:.1f} min. {'Trained run: ' + args.run + '. ' if args.run else ''}"
         f"{len(episodes)} episodes per condition (targetlist_B x {args.seeds} seeds, the "
         "same seeds and wave phases in every condition).",
