@@ -233,8 +233,9 @@ def markdown(
         f"{steps['eval_steps']:,}-step evaluation sequences), {info['seeds']} seed(s), "
         f"on {info['machine']}; wall time {info['wall_s_total'] / 60:.1f} min.",
         "",
-        f"Evaluations made on: {tally_text(info['machines']) if 'machines' in info else machine_line(None)} "
-        "Bit-identical only on the same CPU model with the same MuJoCo, numpy and torch (README, Reproducibility).",
+        f"Evaluations made on: {tally_text(info['machines']) if 'machines' in info else machine_line(None) + '.'} "
+        "Bit-identical only on the same CPU (model and SIMD extensions) with the same MuJoCo, numpy and torch "
+        "(README, Reproducibility).",
         "",
         *([info["revised"], ""] if info.get("revised") else []),
         *([info["rerendered"], ""] if info.get("rerendered") else []),
