@@ -329,24 +329,14 @@ def profile_stomach_random(steps: int, seed: int, top: int = 10) -> str:
 
 # ---------------------------------------------------------------- report
 def machine_description() -> dict[str, str]:
-    cpu = platform.processor() or "unknown"
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    try:
-        affinity = len(os.sched_getaffinity(0))
-    except AttributeError:
-        affinity = os.cpu_count() or 0
+    from jedp.runs.machine import machine_info
+
+    info = machine_info()
     load = ", ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
     return {
         "platform": platform.platform(),
-        "cpu": cpu,
-        "cpu count": f"{os.cpu_count()} (usable by this process: {affinity})",
+        "cpu": info["cpu"],
+        "cpu count": f"{info['cores']} (usable by this process: {info['usable_cores']})",
         "load average at start (1, 5, 15 min)": load,
         "python": sys.version.split()[0] + f" ({platform.python_implementation()})",
         "mujoco": mujoco.__version__,

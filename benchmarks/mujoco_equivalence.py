@@ -114,8 +114,8 @@ def render(committed: Path) -> None:
     same_cpu = len({data[v]["machine"]["cpu"] for v in versions}) == 1
     lines += [
         f"* Same CPU model for both: {'yes' if same_cpu else 'NO: the comparison mixes hosts'}.",
-        f"* Committed: `docs/study_v1/evals` (MuJoCo 4.0.1, made on the study's host,"
-        f" {'an Intel Xeon' if 'Intel' not in data[old]['machine']['cpu'] else 'another host'}).",
+        "* Committed: `docs/study_v1/evals` (MuJoCo 4.0.1, made on the study's host, an Intel Xeon: the"
+        " evaluations predate machine records; the benchmark files committed with the study name its CPU).",
         "",
         f"| method | seed | SR committed | SR {old} | SR {new} | change {old} → {new} (points) "
         "| binomial SD of a change (points) |",

@@ -278,14 +278,11 @@ def probe_response_um(cfg: RobotConfig, pull_mm: float = 0.05) -> tuple[float, f
 
 # ---------------------------------------------------------------- report
 def _machine() -> str:
-    cpu = platform.processor() or "unknown"
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
-    except OSError:
-        pass
+    from jedp.runs.machine import machine_info
+
+    info = machine_info()
     return (
-        f"{platform.platform()}, {cpu}, {__import__('os').cpu_count()} CPUs, Python {sys.version.split()[0]}, "
+        f"{platform.platform()}, {info['cpu']}, {info['cores']} CPUs, Python {sys.version.split()[0]}, "
         f"MuJoCo {mujoco.__version__}, numpy {np.__version__}"
     )
 

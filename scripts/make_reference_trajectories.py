@@ -15,7 +15,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from jedp.evaluate.reference import CASES, case_key, reference_trajectory
-from jedp.runs.machine import NUMERICS_KEYS, machine_info, machine_line
+from jedp.runs.machine import machine_info, machine_line, numerics_key
 
 OUT = Path(__file__).resolve().parents[1] / "tests" / "data" / "reference_trajectories.json"
 
@@ -23,7 +23,7 @@ OUT = Path(__file__).resolve().parents[1] / "tests" / "data" / "reference_trajec
 def main() -> None:
     data = json.loads(OUT.read_text()) if OUT.exists() else {"machines": []}
     machine = machine_info()
-    key = {k: machine[k] for k in NUMERICS_KEYS}
+    key = numerics_key(machine)
     cases = {}
     for env_id, probing in CASES:
         cases[case_key(env_id, probing)] = reference_trajectory(env_id, probing)

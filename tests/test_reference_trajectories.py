@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from jedp.evaluate.reference import CASES, CROSS_HOST_STEPS, CROSS_HOST_TOL_MM, case_key, reference_trajectory
-from jedp.runs.machine import NUMERICS_KEYS, machine_info
+from jedp.runs.machine import machine_info, numerics_key
 
 REFERENCES = json.loads((Path(__file__).parent / "data" / "reference_trajectories.json").read_text())
 
 
 def _bit_exact_reference() -> dict | None:
-    here = {k: machine_info()[k] for k in NUMERICS_KEYS}
+    here = numerics_key(machine_info())
     return next((m for m in REFERENCES["machines"] if m["numerics"] == here), None)
 
 

@@ -69,6 +69,7 @@ def test_run_folder_contents(runs, method):
     assert cfg["train"]["method"] == method
     assert cfg["versions"]["mujoco"] == mujoco.__version__
     assert cfg["versions"]["cpu"] == machine_info()["cpu"] and cfg["versions"]["cores"] >= 1
+    assert cfg["versions"]["cpu_features"] == machine_info()["cpu_features"]
     assert "train" in (run / "command.txt").read_text()
     summary = json.loads((run / "summary.json").read_text())
     assert summary["num_timesteps"] >= SHORT

@@ -122,8 +122,9 @@ def versions() -> dict[str, str]:
         "gymnasium": gym.__version__,
         "python": platform.python_version(),
         "machine": f"{platform.platform()} ({os.cpu_count()} CPUs)",
-        # What decides a run's last bits (jedp.runs.machine): the CPU model beside the libraries above.
+        # What decides a run's last bits (jedp.runs.machine.NUMERICS_KEYS) beside the libraries above.
         "cpu": machine["cpu"],
+        "cpu_features": machine["cpu_features"],
         "cores": machine["cores"],
     }
 

@@ -43,13 +43,13 @@ def _cpu_model() -> str:
     return platform.processor() or platform.machine() or "unknown"
 
 
-def _version(module: str, dist: str | None = None) -> str:
+def _version(module: str) -> str:
     """A library's version: the imported module's own (what actually runs), else the installed one's."""
     mod = sys.modules.get(module)
     if mod is not None and getattr(mod, "__version__", None):
         return str(mod.__version__)
     try:
-        return metadata.version(dist or module)
+        return metadata.version(module)
     except metadata.PackageNotFoundError:
         return "not installed"
 
@@ -109,6 +109,11 @@ def machine_line(info: dict[str, Any] | None) -> str:
     )
 
 
+def numerics_key(info: dict[str, Any]) -> dict[str, Any]:
+    """The part of a machine record that decides a result's last bits (``NUMERICS_KEYS``)."""
+    return {k: info.get(k) for k in NUMERICS_KEYS}
+
+
 def numerics_differ(a: dict[str, Any] | None, b: dict[str, Any] | None) -> list[str]:
     """The ``NUMERICS_KEYS`` on which two machine records differ (all of them if either is missing)."""
     if not a or not b:
@@ -121,7 +126,7 @@ def tally_machines(records: list[dict[str, Any] | None]) -> list[dict[str, Any]]
     results made before machines were recorded count as one ``None`` entry."""
     seen: dict[tuple, dict[str, Any]] = {}
     for rec in records:
-        key = tuple((rec or {}).get(k) for k in (*NUMERICS_KEYS, "cores"))
+        key = (*numerics_key(rec or {}).values(), (rec or {}).get("cores"))
         entry = seen.setdefault(key, {"machine": rec or None, "results": 0})
         entry["results"] += 1
     return sorted(seen.values(), key=lambda e: -e["results"])
