@@ -5,11 +5,13 @@ Rows, each evaluated on the study's 10,000-step targetlist_B sequence (the budge
 * every registered non-learning controller (``jedp.controllers``): deterministic given the sequence's seed,
   so one evaluation per condition and sequence, on ``--controller-seeds`` of the learners' sequences (default
   1: seed 0's), through the study's own controller stages (as ``jedp reproduce --methods ... CONTROLLER``);
-* the learners (PPO-RL, JEDP-RL, ``recurrent-ppo``, ``framestack-ppo``, ``jedp-adaptive``) with ``--seeds``
+* the learners (PPO-RL, JEDP-RL, ``recurrent-ppo``, ``framestack-ppo``, ``jedp-adaptive``, ``jedp-oracle``) with
+  ``--seeds``
   training seeds each (95 % intervals over seeds with the per-seed values: ``jedp.report.stats.cell``);
 * the other JEDP ablations with one seed: the registered ``jedp-drift``, ``ppo-absolute``, ``jedp-absolute``,
-  and JEDP-RL with oracle snapshot probes and with the tip rows of J only (``jedp train --jacobian-mode
-  snapshot`` / ``--features tip``, which are settings rather than methods).
+  and JEDP-RL with plain snapshot probes and with the tip rows of J only (``jedp train --jacobian-mode
+  snapshot`` / ``--features tip``, which are settings rather than methods); ``--setting-ablation-seeds
+  jedp-snapshot=3`` trains one of them with seeds 0-2.
 
 The learners and registered ablations train through the study's own stages in ``--study`` (a report folder of
 ``jedp reproduce``), so the trainings and evaluations are the study's: a later ``jedp reproduce --methods ...
@@ -60,7 +62,7 @@ from jedp.study.grid import (
 from jedp.study.runner import StageRunner
 from jedp.study.stages import EVALUATE, TRAIN, Stage
 
-LEARNERS = ("ppo", "jedp", "recurrent-ppo", "framestack-ppo", "jedp-adaptive")
+LEARNERS = ("ppo", "jedp", "recurrent-ppo", "framestack-ppo", "jedp-adaptive", "jedp-oracle")
 """Trained with ``--seeds`` seeds."""
 ABLATION_METHODS = ("jedp-drift", "ppo-absolute", "jedp-absolute")
 """Registered ablations, one seed."""
@@ -76,30 +78,50 @@ def stomach_stages(config: StudyConfig) -> list[Stage]:
     return [s for s in build_grid(config) if s.kind == TRAIN or s.condition in conditions]
 
 
-def setting_ablation_stages(config: StudyConfig, names: Sequence[str]) -> list[Stage]:
-    """JEDP-RL with each named entry of ``SETTING_ABLATIONS`` (seed 0), as a training and its Table I/II
-    evaluations: stages like the study's own, so the study's runner trains, resumes and reuses them."""
+def setting_ablation_stages(config: StudyConfig, names: Sequence[str], seeds: int = 1) -> list[Stage]:
+    """JEDP-RL with each named entry of ``SETTING_ABLATIONS`` (seeds 0 .. seeds-1), as trainings and their
+    Table I/II evaluations: stages like the study's own, so the study's runner trains, resumes and reuses them."""
     b = config.steps
     stages = []
     for name in names:
-        key = f"ablation_{name}_s0"
-        params = {
-            "method": "jedp",
-            "env_id": config.train_env,
-            "steps": b.train_steps,
-            "n_envs": config.n_envs,
-            "checkpoint_every": b.checkpoint_every,
-            "seed": 0,
-            "jacobian": {**default_jacobian_settings(), **SETTING_ABLATIONS[name]},
-        }
-        trained = steps_trained(config.train_env, b.train_steps, config.n_envs)
-        cost = get_method("jedp").step_cost
-        stages.append(Stage(TRAIN, key, params, steps=trained, method=name, seed=0, step_cost=cost))
-        for c in CONDITIONS:
-            ev_key = condition_eval_key(c.key, name, 0)
-            ev = evaluation_stage(ev_key, key, config.train_env, c.key, name, 0, b.eval_steps, cost, **c.env_kwargs)
-            stages.append(ev)
+        for seed in range(seeds):
+            key = f"ablation_{name}_s{seed}"
+            params = {
+                "method": "jedp",
+                "env_id": config.train_env,
+                "steps": b.train_steps,
+                "n_envs": config.n_envs,
+                "checkpoint_every": b.checkpoint_every,
+                "seed": seed,
+                "jacobian": {**default_jacobian_settings(), **SETTING_ABLATIONS[name]},
+            }
+            trained = steps_trained(config.train_env, b.train_steps, config.n_envs)
+            cost = get_method("jedp").step_cost
+            stages.append(Stage(TRAIN, key, params, steps=trained, method=name, seed=seed, step_cost=cost))
+            for c in CONDITIONS:
+                ev_key = condition_eval_key(c.key, name, seed)
+                ev = evaluation_stage(
+                    ev_key, key, config.train_env, c.key, name, seed, b.eval_steps, cost, **c.env_kwargs
+                )
+                stages.append(ev)
     return stages
+
+
+def setting_ablation_seeds(specs: Sequence[str], name: str) -> int:
+    """The seeds of setting ablation ``name`` from ``--setting-ablation-seeds`` (``N`` or ``NAME=N``; the last
+    that applies wins; 1 without any)."""
+    n = 1
+    for spec in specs:
+        key, _, value = spec.rpartition("=")
+        if key and key not in SETTING_ABLATIONS:
+            raise ValueError(
+                f"--setting-ablation-seeds {spec}: no setting ablation {key!r} ({', '.join(SETTING_ABLATIONS)})"
+            )
+        if not value.isdigit() or int(value) < 1:
+            raise ValueError(f"--setting-ablation-seeds {spec}: the seed count must be an integer >= 1")
+        if key in ("", name):
+            n = int(value)
+    return n
 
 
 #: This script's grid in the study folder's ``state.json`` (``jedp status`` shows it beside the study's).
@@ -202,8 +224,9 @@ def plan(args: argparse.Namespace) -> tuple[StudyConfig, list[Group], list[Stage
     if args.ablations:
         groups.append((1, args.ablations, stomach_stages(config(args.ablations, 1))))
     if args.setting_ablations:
-        stages = setting_ablation_stages(config(["jedp"], 1), args.setting_ablations)
-        groups.append((1, args.setting_ablations, stages))
+        for name in args.setting_ablations:
+            n = setting_ablation_seeds(args.setting_ablation_seeds, name)
+            groups.append((n, [name], setting_ablation_stages(config(["jedp"], 1), [name], n)))
     extra = build_grid(config(default_study_methods(), args.with_study_seeds)) if args.with_study_seeds else []
     stages = list({s.key: s for group in [*(g for _, _, g in groups), extra] for s in group}.values())
     return learners, groups, stages
@@ -219,6 +242,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--learners", nargs="+", default=list(LEARNERS))
     ap.add_argument("--ablations", nargs="*", default=list(ABLATION_METHODS))
     ap.add_argument("--setting-ablations", nargs="*", default=list(SETTING_ABLATIONS), choices=list(SETTING_ABLATIONS))
+    ap.add_argument(
+        "--setting-ablation-seeds",
+        nargs="*",
+        default=[],
+        metavar="[NAME=]N",
+        help="training seeds of the setting ablations: N for all, NAME=N for one (default 1 each)",
+    )
     ap.add_argument("--controllers", nargs="*", default=list(CONTROLLERS))
     ap.add_argument(
         "--controller-seeds",
@@ -253,6 +283,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         ap.error("--address is for --executor ray")
     if args.controller_seeds < 1:
         ap.error(f"--controller-seeds must be >= 1, got {args.controller_seeds}")
+    try:
+        for name in args.setting_ablations:
+            setting_ablation_seeds(args.setting_ablation_seeds, name)
+    except ValueError as e:
+        ap.error(str(e))
     if args.with_study_seeds < 0:
         ap.error(f"--with-study-seeds must be >= 0, got {args.with_study_seeds}")
     return args

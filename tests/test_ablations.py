@@ -1,5 +1,5 @@
 """The JEDP ablations: drift-corrected J, adaptive exploration, the paper-literal absolute observation, and
-their registered methods (jedp-drift, jedp-adaptive, ppo-absolute, jedp-absolute)."""
+their registered methods (jedp-drift, jedp-adaptive, jedp-oracle, ppo-absolute, jedp-absolute)."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from jedp.methods.registry import default_study_methods
 
 STOMACH = "JEDP/Stomach-v0"
 STOMACH_V1 = "JEDP/Stomach-v1"
-ABLATIONS = ("jedp-drift", "jedp-adaptive", "ppo-absolute", "jedp-absolute")
+ABLATIONS = ("jedp-drift", "jedp-adaptive", "jedp-oracle", "ppo-absolute", "jedp-absolute")
 
 
 def _random_actions(n: int, seed: int = 0) -> list[np.ndarray]:
@@ -270,6 +270,28 @@ def test_jacobian_over_the_absolute_observation():
         np.testing.assert_allclose(tip_obs[:, 18:].reshape(-1, 5, 3), j_abs[:, :, :3], atol=1e-4)
 
 
+def test_oracle_learner_sees_the_plain_rollout_and_the_drift_free_jacobian():
+    """``jedp-oracle``: the rewound probes leave the physics alone (its 15 entries are the plain env's step for
+    step, in the moving Stomach-v1), and its J is the drift-corrected snapshot J at each state, which differs
+    from the plain snapshot J there (the wall moves)."""
+    actions = _random_actions(8, seed=5)
+    plain, plain_r, _ = _rollout(gym.make(STOMACH_V1), actions)
+    env = get_method("jedp-oracle").wrap(gym.make(STOMACH_V1), {})
+    plain_snapshot = JacobianExploration(env.env, mode="snapshot")
+    obs, _ = env.reset(seed=3)
+    gaps = []
+    for t, a in enumerate(actions):
+        assert np.array_equal(obs[: OBS_LAYOUT.dim], plain[t])
+        jac = obs[OBS_LAYOUT.dim :].reshape(5, OBS_LAYOUT.dim)
+        np.testing.assert_array_equal(jac, env.last_jacobian)
+        gaps.append(np.abs(jac - _jacobian_here(plain_snapshot, obs[: OBS_LAYOUT.dim])).max())
+        obs, reward, terminated, truncated, _ = env.step(a)
+        assert reward == plain_r[t]
+        if terminated or truncated:
+            break
+    assert max(gaps) > 1e-3, "the reference probe must change J where the anatomy moves"
+
+
 # ---------------------------------------------------------------- the methods
 def test_ablation_methods_are_registered_outside_the_default_study():
     assert default_study_methods() == ("ppo", "jedp")
@@ -279,7 +301,7 @@ def test_ablation_methods_are_registered_outside_the_default_study():
     colors = [m.color for m in METHODS.values()]
     assert len(set(colors)) == len(colors)
     flags = {get_method(n).observation_flags({"features": "all"}) for n in ("jedp", *ABLATIONS)}
-    assert len(flags) == 5, "fine-tuning across methods must be refused"
+    assert len(flags) == 6, "fine-tuning across methods must be refused"
 
 
 @pytest.mark.parametrize("name", ABLATIONS)
@@ -290,6 +312,7 @@ def test_method_envs_match_their_observation_dim(name, features):
     expected = {
         "jedp-drift": augmented_dim(features),
         "jedp-adaptive": augmented_dim(features),
+        "jedp-oracle": augmented_dim(features),
         "ppo-absolute": 18,
         "jedp-absolute": augmented_dim(features, ABSOLUTE_OBS_LAYOUT),
     }[name]
@@ -303,6 +326,8 @@ def test_method_envs_match_their_observation_dim(name, features):
             assert jac.drift_correction and jac.exploration == "every_step"
         if name == "jedp-adaptive":
             assert jac.exploration == "adaptive" and jac.threshold_mm == DEFAULT_THRESHOLD_MM
+        if name == "jedp-oracle":
+            assert jac.mode == "snapshot" and jac.drift_correction and jac.exploration == "every_step"
         if name.endswith("absolute"):
             assert env.unwrapped.observation_mode == "absolute"
             assert env.spec.kwargs["observation"] == "absolute"  # what rebuilds it
@@ -330,6 +355,8 @@ def test_method_env_arguments_are_checked():
         get_method("jedp-absolute").make_env(STOMACH, {"observation": "relative"}, {})
     with pytest.raises(ValueError, match="drift_correction"):
         get_method("jedp-drift").wrap(gym.make(STOMACH), {"drift_correction": False})
+    oracle = get_method("jedp-oracle").wrap(gym.make(STOMACH), {"mode": "physical", "drift_correction": False})
+    assert oracle.mode == "snapshot" and oracle.drift_correction  # the method's own, whatever the settings say
     env = get_method("jedp-adaptive").wrap(gym.make(STOMACH), {"threshold_mm": 2.0})
     assert env.threshold_mm == 2.0
 
@@ -357,6 +384,10 @@ def test_each_ablation_trains_and_evaluates(name, hyperparams, tmp_path):
     model = load_model(run)
     dim = get_method(name).observation_dim(cfg.jacobian)
     assert model.observation_space.shape == (dim,)
+    if name == "jedp-oracle":  # the run records the mode it really used, not the generic default
+        from jedp.runs import load_run_config
+
+        assert load_run_config(run).jacobian["mode"] == "snapshot"
     assert model.num_timesteps >= 1024
     env, _ = make_eval_env(run)  # evaluation builds the method's env too (absolute ones included)
     obs, _ = env.reset(seed=0)

@@ -76,7 +76,7 @@ def test_with_study_seeds_plans_the_study_grid_and_the_baselines_in_one_run():
     args = argparse.Namespace(
         budget="smoke", anatomies="v1", n_envs=2, seeds=3, learners=["ppo", "jedp", "framestack-ppo"],
         ablations=["jedp-drift"], setting_ablations=["jedp-tip"], controllers=["random"], controller_seeds=1,
-        with_study_seeds=0,
+        with_study_seeds=0, setting_ablation_seeds=[],
     )  # fmt: skip
     _, _, alone = baselines.plan(args)
     args.with_study_seeds = 5
@@ -95,3 +95,30 @@ def test_with_study_seeds_plans_the_study_grid_and_the_baselines_in_one_run():
         ["jedp-drift"],
         ["jedp-tip"],
     ]
+
+
+def test_setting_ablation_seeds_add_trainings_and_keep_seed_0s_keys():
+    """``--setting-ablation-seeds 3`` trains seeds 0-2 of a setting ablation; seed 0 keeps the key an earlier
+    one-seed call recorded, so its training and evaluations are reused."""
+    baselines = _baselines_module()
+    from jedp.study import StudyConfig
+
+    config = StudyConfig(budget="smoke", seeds=1, methods=("jedp",), n_envs=2)
+    one = {s.key for s in baselines.setting_ablation_stages(config, ["jedp-snapshot"])}
+    three = baselines.setting_ablation_stages(config, ["jedp-snapshot"], 3)
+    trains = [s for s in three if s.kind == "train"]
+    assert [s.params["seed"] for s in trains] == [0, 1, 2]
+    assert all(s.params["jacobian"]["mode"] == "snapshot" for s in trains)
+    assert one <= {s.key for s in three} and "table1_jedp-snapshot_s2" in {s.key for s in three}
+
+
+def test_setting_ablation_seeds_parse_per_name_and_refuse_nonsense():
+    baselines = _baselines_module()
+    assert baselines.setting_ablation_seeds([], "jedp-tip") == 1
+    assert baselines.setting_ablation_seeds(["jedp-snapshot=3"], "jedp-snapshot") == 3
+    assert baselines.setting_ablation_seeds(["jedp-snapshot=3"], "jedp-tip") == 1
+    assert baselines.setting_ablation_seeds(["2", "jedp-tip=4"], "jedp-tip") == 4
+    with pytest.raises(SystemExit):
+        baselines.parse_args(["--setting-ablation-seeds", "jedp-nothing=3"])
+    with pytest.raises(SystemExit):
+        baselines.parse_args(["--setting-ablation-seeds", "0"])

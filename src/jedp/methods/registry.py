@@ -1,5 +1,5 @@
 """The method registry: the paper's PPO-RL and JEDP-RL, the FrameStack-PPO and Recurrent-PPO baselines, and the
-JEDP ablations (drift-corrected J, adaptive exploration, the paper-literal absolute observation)."""
+JEDP ablations (drift-corrected J, adaptive exploration, the oracle J, the paper-literal absolute observation)."""
 
 from __future__ import annotations
 
@@ -52,9 +52,17 @@ class Method:
     step_cost: float = 1.0
     """MuJoCo steps per RL step relative to a plain env step: how a scheduler weighs the method's stages
     (``jedp.study.executor.critical_path``), nothing else. JEDP variants probe before every decision."""
+    fixed_settings: tuple[tuple[str, Any], ...] = ()
+    """Method settings (``TrainConfig.jacobian``) that the method itself sets, replacing whatever the run's
+    settings say (the generic defaults always carry ``mode="physical"``): :meth:`resolve_settings` applies them
+    and a new run's config records the result."""
     env_kwargs: tuple[tuple[str, Any], ...] = ()
     """Keyword arguments of ``gym.make`` that the method's env needs, over the run's ``env_kwargs`` (e.g. the
     absolute observation, ``("observation", "absolute")``); :meth:`make_env` passes them."""
+
+    def resolve_settings(self, settings: Mapping[str, Any]) -> dict[str, Any]:
+        """The run's method settings with the method's ``fixed_settings`` in place."""
+        return {**settings, **dict(self.fixed_settings)}
 
     def check_env_kwargs(self, env_kwargs: Mapping[str, Any]) -> None:
         """Raise ``ValueError`` when a run's ``env_kwargs`` contradict the method's (checked before a run folder
@@ -247,6 +255,9 @@ register(
 # to jedp; what makes the variant is fixed by it (see JacobianExploration's module doc for the mechanics).
 _drift_wrap = _jacobian(drift_correction=True)
 _adaptive_wrap = _jacobian(exploration="adaptive")
+#: The oracle J: rewound probes with the zero-action reference, whatever the run's mode says.
+_ORACLE = (("mode", "snapshot"), ("drift_correction", True))
+_oracle_wrap = _jacobian(**dict(_ORACLE))
 
 
 def _adaptive(env: gym.Env, settings: Mapping[str, Any]) -> gym.Env:
@@ -288,6 +299,23 @@ register(
         settings_keys=("features",),
         step_cost=JEDP_STEP_COST,
         in_default_study=False,
+    )
+)
+register(
+    Method(
+        name="jedp-oracle",
+        label="JEDP-RL (oracle J)",
+        color="tab:olive",
+        summary="upper bound: JEDP-RL on the drift-corrected snapshot J (rewound probes with a zero-action "
+        "reference: the drift-free J of a frozen instant; a simulator oracle, not realizable)",
+        wrap=lambda env, settings: _oracle_wrap(_relative(env, "jedp-oracle"), {**settings, **dict(_ORACLE)}),
+        observation_dim=lambda settings: augmented_dim(settings.get("features", "all")),
+        observation_flags=_jedp_flags("jedp-oracle"),
+        settings_keys=("features",),
+        # The step's 12 substeps and 6 rewound probes of 4 (the reference and one per DOF; no return move).
+        step_cost=JEDP_STEP_COST,
+        in_default_study=False,
+        fixed_settings=_ORACLE,
     )
 )
 register(

@@ -33,8 +33,9 @@ class TrainConfig:
     (PPO-RL, 15-D observation) and ``jedp`` (JEDP-RL: the observation augmented with vec(J)); the baselines
     ``framestack-ppo`` (the last 4 observations) and ``recurrent-ppo`` (an LSTM policy); the JEDP ablations
     ``jedp-drift`` (drift-corrected J), ``jedp-adaptive`` (probe only when J mispredicts the tip, Broyden
-    updates otherwise) and ``ppo-absolute`` / ``jedp-absolute`` (the paper-literal 18-D observation with the
-    absolute tip and target positions, ``EndoscopeEnv(observation="absolute")``)."""
+    updates otherwise), ``jedp-oracle`` (the drift-corrected snapshot J: an upper bound, not realizable) and
+    ``ppo-absolute`` / ``jedp-absolute`` (the paper-literal 18-D observation with the absolute tip and target
+    positions, ``EndoscopeEnv(observation="absolute")``)."""
     env_id: str = "JEDP/Stomach-v0"
     """Registered environment id."""
     steps: int = 100_000

@@ -262,6 +262,8 @@ def train(
         validate_new_run(cfg)
         hp = method_hyperparams(cfg)
         cfg = fit_to_rollout(cfg, hp)
+        # The run config records the settings the method really uses (jedp-oracle's mode is its own).
+        cfg = dataclasses.replace(cfg, jacobian=get_method(cfg.method).resolve_settings(cfg.jacobian))
         run_dir = folder.create_run_dir(cfg, hp, argv)
         ckpt = None
     with FolderLock(run_dir):  # one writer per run folder: a second --resume of it is refused

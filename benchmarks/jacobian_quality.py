@@ -1,0 +1,409 @@
+"""How informative is each probing scheme's Jacobian? Measured against what an action really does.
+
+The premise of JEDP-RL is that the probed J tells the policy how an action moves the robot. This benchmark
+measures it, at states that matter (those a policy visits), for every probing scheme ``JacobianExploration``
+offers, and how well resolved-rate control does on each:
+
+- **Decision-level J** (the reference): the effect of each action DOF over one whole decision, from
+  counterfactual copies of the env at the same state: ``(o(step(a + d e_i)) - o(step(a))) / d`` with
+  ``d = 0.05`` (the probe size) around the driver's action ``a`` at that state, taken as applied (after the
+  action-box and actuator-range clips: around a slack cable commanded below zero every perturbation would
+  read zero); ``-d`` where ``+d`` would leave the box or the range.
+- **Schemes**: ``physical`` (the paper's sequential probes on the robot), ``snapshot`` (each probe rewound:
+  the ``jacobian`` controller's), ``snapshot-drift`` (rewound, with the zero-action reference probe
+  subtracted: the drift-free oracle J), ``physical-drift`` (the paper's probes with the reference probe) and
+  ``adaptive`` (physical probes only when J mispredicts the last step, Broyden updates between). Every J is
+  the unshrunk least-squares one (ridge 0; the paper's ridge only scales J by a constant at dA = d I).
+  A physical probing moves the robot: its J is compared with the decision-level and oracle J at the state
+  it leaves (where the decision's action acts), with the same ``a``. The rewound schemes leave the state as
+  it was. ``adaptive`` keeps history, so it runs in the loop (its probes executed on the robot as the driver
+  acts) and is measured at its own states; the other schemes are probed from, then rewound to, the driver's
+  states, so they share them.
+- **Blocks**: J's columns for the tip position (3), the tip velocity (3) and the contact entries (force 3,
+  flag 1), a 5 x k block each. Per block and state: the **cosine** of the scheme's block with the
+  decision-level block (flattened), and the **relative distance** ``|J - J_oracle|_F / |J_oracle|_F`` to the
+  oracle (``snapshot-drift``) block. A block that is zero in the reference (no contact) has no cosine there;
+  the count of states with one is reported.
+- **Drivers**: the ``jacobian`` controller and a trained PPO-RL policy, on targetlist B; one state sampled every
+  ``--every`` decisions until ``--states`` states.
+- **Closed loop**: resolved-rate control ``a = 0.8 pinv(J_tip^T) (target - tip)`` on each scheme's tip J
+  (``features="tip"``, ridge 0), over the first ``--closed-loop-steps`` steps of Table I's sequence
+  (targetlist B, evaluation seed 1000): its SR.
+
+Run: ``python benchmarks/jacobian_quality.py`` (three envs, 200 states per driver; about 20 min on 2 cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+import jedp  # noqa: F401  (registers the envs)
+from jedp.envs.layout import ACTION_LIMIT, OBS_LAYOUT
+from jedp.jacobian import JacobianExploration
+from jedp.jacobian.estimator import DEFAULT_DELTA
+from jedp.runs.machine import machine_info, machine_line
+
+SCHEMES: dict[str, dict] = {
+    "physical": {"mode": "physical"},
+    "snapshot": {"mode": "snapshot"},
+    "snapshot-drift": {"mode": "snapshot", "drift_correction": True},
+    "physical-drift": {"mode": "physical", "drift_correction": True},
+    "adaptive": {"mode": "physical", "exploration": "adaptive"},
+}
+ORACLE = "snapshot-drift"
+BLOCKS = {
+    "tip position": OBS_LAYOUT.slice("tip"),
+    "tip velocity": OBS_LAYOUT.slice("tip_velocity"),
+    "contact": slice(OBS_LAYOUT.slice("contact_force").start, OBS_LAYOUT.slice("contact_flag").stop),
+}
+#: The PPO-RL policies that drive the second state distribution (committed runs).
+PPO_RUNS = {
+    "JEDP/Stomach-v0": "docs/quick_v0_async/runs/JEDP-Stomach-v0__ppo__0__1797901348",
+    "JEDP/Stomach-v1": "docs/study_v1/runs/JEDP-Stomach-v1__ppo__0__1797343744",
+    "JEDP/Vessel-v1": "docs/study_v1/runs/JEDP-Vessel-v1__ppo__0__1797348127",
+}
+GAIN = 0.8
+TINY = 1e-9
+
+
+# ---------------------------------------------------------------- Jacobians at one state
+def least_squares_j(prober: JacobianExploration, d_obs: np.ndarray) -> np.ndarray:
+    """The unshrunk J of a probing (actions x features): ``dA^T J = dO``."""
+    return np.linalg.solve(prober.d_actions.T, d_obs)
+
+
+def probe_j(prober: JacobianExploration) -> np.ndarray | None:
+    """J from ``prober``'s probes at the current state (the state then is where they leave it); None if unstable."""
+    obs = prober.env.unwrapped.observation()
+    d_obs, _, ok = prober.probe_observation_changes(obs)
+    return least_squares_j(prober, d_obs) if ok else None
+
+
+def applied_action(base, action: np.ndarray) -> np.ndarray:
+    """The part of ``action`` the clips let through (action box, then the actuator range), in action units."""
+    low, high = base.actuation_limits_mm
+    cmd, gains = base.physics.actuation_mm, base.action_gains_mm
+    a = np.clip(np.asarray(action, np.float64), -ACTION_LIMIT, ACTION_LIMIT)
+    return (np.clip(cmd + a * gains, low, high) - cmd) / gains
+
+
+def decision_j(base, action: np.ndarray, delta: float = DEFAULT_DELTA) -> np.ndarray | None:
+    """The decision-level J at the current state around ``action`` (the state is left as it was); None if a
+    step went unstable.
+
+    Around the applied action (``applied_action``): a slack cable commanded below zero would otherwise give a
+    column of zeros that no probing could match. Each DOF is perturbed by ``+delta``, or by ``-delta`` where
+    ``+delta`` would leave the action box or the actuator range, so every perturbation is applied in full.
+    """
+    snap = base.save_state()
+    try:
+        low, high = base.actuation_limits_mm
+        cmd, gains = base.physics.actuation_mm.copy(), base.action_gains_mm
+        a0 = applied_action(base, action)
+        o0, _, _, _, info = base.step(a0)
+        if info.get("sim_unstable"):
+            return None
+        o0 = o0.astype(np.float64)
+        rows = []
+        for i in range(len(a0)):
+            base.restore_state(snap)
+            up = a0[i] + delta
+            d = delta if up <= ACTION_LIMIT and cmd[i] + up * gains[i] <= high[i] else -delta
+            a = a0.copy()
+            a[i] += d
+            o, _, _, _, info = base.step(a)
+            if info.get("sim_unstable"):
+                return None
+            rows.append((o.astype(np.float64) - o0) / d)
+        del low
+        return np.array(rows)
+    finally:
+        base.restore_state(snap)
+
+
+def block_scores(j: np.ndarray | None, ref: np.ndarray | None, oracle: np.ndarray | None) -> dict[str, list]:
+    """Per block: [cosine with the decision-level J, relative distance to the oracle J] (NaN where undefined)."""
+    out = {}
+    for name, sl in BLOCKS.items():
+        cos = dist = float("nan")
+        if j is not None and ref is not None:
+            a, b = j[:, sl].ravel(), ref[:, sl].ravel()
+            na, nb = np.linalg.norm(a), np.linalg.norm(b)
+            if nb > TINY and na > TINY:
+                cos = float(a @ b / (na * nb))
+        if j is not None and oracle is not None:
+            o = oracle[:, sl].ravel()
+            if np.linalg.norm(o) > TINY:
+                dist = float(np.linalg.norm(j[:, sl].ravel() - o) / np.linalg.norm(o))
+        out[name] = [cos, dist]
+    return out
+
+
+def measure_state(env: gym.Env, probers: dict[str, JacobianExploration], action: np.ndarray) -> dict[str, dict]:
+    """Every non-adaptive scheme's block scores at the current state (which is restored afterwards)."""
+    base = env.unwrapped
+    snap = base.save_state()
+    oracle_here = probe_j(probers[ORACLE])
+    base.restore_state(snap)
+    ref_here = decision_j(base, action)
+    out = {}
+    for name, prober in probers.items():
+        base.restore_state(snap)
+        j = probe_j(prober)
+        if prober.mode == "physical":  # the state the probes left: where the decision's action acts
+            after = base.save_state()
+            oracle, ref = probe_j(probers[ORACLE]), None
+            base.restore_state(after)
+            ref = decision_j(base, action)
+        else:
+            oracle, ref = oracle_here, ref_here
+        out[name] = block_scores(j, ref, oracle)
+    base.restore_state(snap)
+    return out
+
+
+# ---------------------------------------------------------------- drivers
+class Driver:
+    """Acts on the plain 15-D observation of ``env``: the ``jacobian`` controller or a trained policy."""
+
+    def __init__(self, kind: str, env: gym.Env, env_id: str) -> None:
+        self.kind = kind
+        if kind == "jacobian":
+            from jedp.controllers import make_controller
+
+            self.policy = make_controller("jacobian", env)
+            self.label = "the `jacobian` controller"
+        else:
+            from jedp.evaluate.evaluate import TrainedPolicy
+
+            run = PPO_RUNS[env_id]
+            self.policy = TrainedPolicy(run)
+            self.label = f"PPO-RL (`{run}`)"
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return np.asarray(self.policy(obs[: OBS_LAYOUT.dim]), np.float64)
+
+
+def sample_states(env_id: str, driver_kind: str, n_states: int, every: int, seed: int) -> dict:
+    """Drive episodes, measure the shared-state schemes every ``every`` decisions, until ``n_states``."""
+    env = gym.make(env_id, target_list="B")
+    driver = Driver(driver_kind, env, env_id)
+    probers = {name: JacobianExploration(env, ridge=0.0, **kw) for name, kw in SCHEMES.items() if name != "adaptive"}
+    scores: dict[str, list] = {name: [] for name in probers}
+    contact = []
+    k, decisions = 0, 0
+    obs, _ = env.reset(seed=seed, options={"target_index": 0})
+    driver.reset()
+    while len(contact) < n_states:
+        action = driver(obs)
+        if decisions % every == 0:
+            for name, s in measure_state(env, probers, action).items():
+                scores[name].append(s)
+            contact.append(bool(env.unwrapped.physics.in_contact))
+        obs, _, term, trunc, _ = env.step(action)
+        decisions += 1
+        if term or trunc:
+            k += 1
+            obs, _ = env.reset(options={"target_index": k % 10})
+            driver.reset()
+    env.close()
+    return {"label": driver.label, "scores": scores, "in_contact": contact}
+
+
+def sample_adaptive(env_id: str, driver_kind: str, n_states: int, every: int, seed: int) -> dict:
+    """The adaptive scheme in the loop: the driver acts, the wrapper probes or updates J; its J is scored at
+    its own states against the decision-level and oracle J there."""
+    env = gym.make(env_id, target_list="B")
+    wrapped = JacobianExploration(env, ridge=0.0, **SCHEMES["adaptive"])
+    driver = Driver(driver_kind, env, env_id)
+    oracle_prober = JacobianExploration(env, ridge=0.0, **SCHEMES[ORACLE])
+    base = env.unwrapped
+    scores, probed = [], []
+    k, decisions = 0, 0
+    aug, info = wrapped.reset(seed=seed, options={"target_index": 0})
+    driver.reset()
+    while len(scores) < n_states:
+        action = driver(aug)
+        if decisions % every == 0:
+            j = wrapped._j_ls if wrapped._j_ls is not None else None
+            snap = base.save_state()
+            oracle = probe_j(oracle_prober)
+            base.restore_state(snap)
+            ref = decision_j(base, action)
+            base.restore_state(snap)
+            scores.append(block_scores(j, ref, oracle))
+            probed.append(bool(info.get("probed", True)))
+        aug, _, term, trunc, info = wrapped.step(action)
+        decisions += 1
+        if term or trunc:
+            k += 1
+            aug, info = wrapped.reset(options={"target_index": k % 10})
+            driver.reset()
+    env.close()
+    return {"scores": scores, "probed_share": float(np.mean(probed))}
+
+
+# ---------------------------------------------------------------- closed loop
+def closed_loop_sr(env_id: str, scheme: str, steps: int, seed: int) -> dict:
+    """Resolved-rate control on ``scheme``'s tip J over the first ``steps`` of Table I's sequence."""
+    from jedp.evaluate.metrics import summarize
+    from jedp.evaluate.rollout import run_sequence
+
+    env = JacobianExploration(gym.make(env_id, target_list="B"), ridge=0.0, features="tip", **SCHEMES[scheme])
+    tip = OBS_LAYOUT.slice("tip")
+
+    def policy(aug: np.ndarray) -> np.ndarray:
+        jac = aug[OBS_LAYOUT.dim :].reshape(5, 3).astype(np.float64)
+        err = -aug[tip].astype(np.float64)  # the observation's tip entries are tip - target
+        return np.clip(GAIN * (np.linalg.pinv(jac.T, rcond=1e-3) @ err), -ACTION_LIMIT, ACTION_LIMIT)
+
+    res = run_sequence(env, policy, total_steps=steps, seed=seed)
+    env.close()
+    m = summarize(res.episodes)
+    return {"SR": m["SR"], "episodes": len(res.episodes), "NS": m.get("NS")}
+
+
+# ---------------------------------------------------------------- report
+def quartiles(values: list[float]) -> tuple[float, float, float, int]:
+    v = np.array([x for x in values if np.isfinite(x)])
+    if len(v) == 0:
+        return float("nan"), float("nan"), float("nan"), 0
+    q1, q2, q3 = np.percentile(v, [25, 50, 75])
+    return float(q2), float(q1), float(q3), len(v)
+
+
+def fmt(q: tuple[float, float, float, int]) -> str:
+    med, lo, hi, n = q
+    return "-" if n == 0 else f"{med:.2f} [{lo:.2f}, {hi:.2f}]"
+
+
+def scheme_scores(cell: dict, scheme: str) -> list[dict]:
+    return cell["adaptive"]["scores"] if scheme == "adaptive" else cell["states"]["scores"][scheme]
+
+
+def report(results: dict, args, wall_s: float) -> str:
+    lines = [
+        "# Jacobian quality: each probing scheme's J against what an action does",
+        "",
+        f"Machine: {machine_line(machine_info())}; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; "
+        f"wall time {wall_s / 60:.1f} min.",
+        f"Command: `python {' '.join(sys.argv)}`",
+        "",
+        f"{args.states} states per env and driver, one every {args.every} decisions of targetlist B episodes "
+        f"(reset seed {args.seed}). Cosine: of each scheme's J block with the decision-level J (the effect of "
+        "each action over one whole decision, from counterfactual env copies), median [quartiles] over the states "
+        "where the reference block is non-zero (n). Distance: |J - J_oracle| / |J_oracle| to the drift-corrected "
+        "snapshot J (`snapshot-drift`, the oracle). The rewound schemes and the physical ones are probed from the "
+        "driver's states (physical ones scored where their probes leave the robot); `adaptive` runs in the loop "
+        "at its own states. Closed loop: resolved-rate control (gain 0.8) on the scheme's tip J, "
+        f"over the first {args.closed_loop_steps} steps of Table I's sequence (targetlist B, seed "
+        f"{args.eval_seed}); SR % (episodes). `benchmarks/jacobian_quality.py` says how each number is made.",
+        "",
+    ]
+    for env_id, per_env in results.items():
+        lines += [f"## {env_id}", ""]
+        loop = per_env["closed_loop"]
+        lines += [
+            "Closed-loop resolved-rate SR: "
+            + ", ".join(f"`{s}` {v['SR']:.1f} % ({v['episodes']})" for s, v in loop.items())
+            + ".",
+            "",
+        ]
+        for cell in per_env["drivers"].values():
+            share = np.mean(cell["states"]["in_contact"])
+            lines += [
+                f"**States of {cell['states']['label']}** ({len(cell['states']['in_contact'])} states, in contact "
+                f"in {share:.0%}; `adaptive` probed at {cell['adaptive']['probed_share']:.0%} of its sampled "
+                "decisions):",
+                "",
+                "| scheme | "
+                + " | ".join(f"cosine: {b}" for b in BLOCKS)
+                + " | "
+                + " | ".join(f"distance: {b}" for b in BLOCKS)
+                + " | n (tip / vel / contact) |",
+                "|---|" + "---:|" * (2 * len(BLOCKS) + 1),
+            ]
+            for scheme in SCHEMES:
+                rows = scheme_scores(cell, scheme)
+                cos = [quartiles([r[b][0] for r in rows]) for b in BLOCKS]
+                dist = [quartiles([r[b][1] for r in rows]) for b in BLOCKS]
+                lines.append(
+                    f"| `{scheme}` | "
+                    + " | ".join(fmt(q) for q in cos)
+                    + " | "
+                    + " | ".join(fmt(q) for q in dist)
+                    + " | "
+                    + " / ".join(str(q[3]) for q in cos)
+                    + " |"
+                )
+            lines.append("")
+    lines += ["![tip-position cosine](jacobian_quality.png)", ""]
+    return "\n".join(lines)
+
+
+def figure(results: dict, path: Path) -> None:
+    from jedp.report.study_figures import plt
+
+    cells = [(e, d) for e, per in results.items() for d in per["drivers"]]
+    fig, axes = plt.subplots(1, len(cells), figsize=(3.6 * len(cells), 3.8), sharey=True, squeeze=False)
+    for ax, (env_id, driver) in zip(axes[0], cells, strict=True):
+        cell = results[env_id]["drivers"][driver]
+        data = []
+        for scheme in SCHEMES:
+            v = [r["tip position"][0] for r in scheme_scores(cell, scheme)]
+            data.append([x for x in v if np.isfinite(x)] or [np.nan])
+        ax.boxplot(data, showfliers=False)
+        ax.set_xticks(range(1, len(SCHEMES) + 1), list(SCHEMES), rotation=45, ha="right")
+        ax.set_title(f"{env_id.split('/')[1]}, {driver}", fontsize=9)
+        ax.axhline(0.8, color="grey", lw=0.8, ls="--")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("cosine with the decision-level J (tip block)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--envs", nargs="+", default=list(PPO_RUNS))
+    ap.add_argument("--drivers", nargs="+", default=["jacobian", "ppo"], choices=["jacobian", "ppo"])
+    ap.add_argument("--states", type=int, default=200)
+    ap.add_argument("--every", type=int, default=3, help="sample one state every this many decisions")
+    ap.add_argument("--seed", type=int, default=0, help="reset seed of the driven episodes")
+    ap.add_argument("--closed-loop-steps", type=int, default=2000)
+    ap.add_argument("--eval-seed", type=int, default=1000)
+    ap.add_argument("--out", default="benchmarks/results/jacobian_quality.md")
+    args = ap.parse_args()
+    t0 = time.time()
+    results: dict = {}
+    for env_id in args.envs:
+        per: dict = {"drivers": {}, "closed_loop": {}}
+        for driver in args.drivers:
+            states = sample_states(env_id, driver, args.states, args.every, args.seed)
+            adaptive = sample_adaptive(env_id, driver, args.states, args.every, args.seed)
+            per["drivers"][driver] = {"states": states, "adaptive": adaptive}
+            print(f"{env_id}, {driver}: {args.states} states ({time.time() - t0:.0f} s)", flush=True)
+        for scheme in SCHEMES:
+            per["closed_loop"][scheme] = closed_loop_sr(env_id, scheme, args.closed_loop_steps, args.eval_seed)
+            print(f"{env_id}, closed loop on {scheme}: {per['closed_loop'][scheme]}", flush=True)
+        results[env_id] = per
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    figure(results, out.with_suffix(".png"))
+    text = report(results, args, time.time() - t0)
+    out.write_text(text)
+    out.with_suffix(".json").write_text(json.dumps({"machine": machine_info(), "results": results}))
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
