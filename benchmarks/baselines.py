@@ -5,8 +5,8 @@ Rows, each evaluated on the study's 10,000-step targetlist_B sequence (the budge
 * every registered non-learning controller (``jedp.controllers``): deterministic given the sequence's seed,
   so one evaluation per condition and sequence, on ``--controller-seeds`` of the learners' sequences (default
   1: seed 0's), through the study's own controller stages (as ``jedp reproduce --methods ... CONTROLLER``);
-* the learners (PPO-RL, JEDP-RL, ``recurrent-ppo``, ``framestack-ppo``, ``jedp-adaptive``, ``jedp-oracle``) with
-  ``--seeds``
+* the learners (PPO-RL, JEDP-RL, ``recurrent-ppo``, ``framestack-ppo``, ``jedp-adaptive``, ``jedp-oracle``,
+  ``jedp-rr``, ``jedp-residual``) with ``--seeds``
   training seeds each (95 % intervals over seeds with the per-seed values: ``jedp.report.stats.cell``);
 * the other JEDP ablations with one seed: the registered ``jedp-drift``, ``ppo-absolute``, ``jedp-absolute``,
   and JEDP-RL with plain snapshot probes and with the tip rows of J only (``jedp train --jacobian-mode
@@ -62,7 +62,16 @@ from jedp.study.grid import (
 from jedp.study.runner import StageRunner
 from jedp.study.stages import EVALUATE, TRAIN, Stage
 
-LEARNERS = ("ppo", "jedp", "recurrent-ppo", "framestack-ppo", "jedp-adaptive", "jedp-oracle")
+LEARNERS = (
+    "ppo",
+    "jedp",
+    "recurrent-ppo",
+    "framestack-ppo",
+    "jedp-adaptive",
+    "jedp-oracle",
+    "jedp-rr",
+    "jedp-residual",
+)
 """Trained with ``--seeds`` seeds."""
 ABLATION_METHODS = ("jedp-drift", "ppo-absolute", "jedp-absolute")
 """Registered ablations, one seed."""

@@ -20,7 +20,7 @@ from jedp.methods.registry import default_study_methods
 
 STOMACH = "JEDP/Stomach-v0"
 STOMACH_V1 = "JEDP/Stomach-v1"
-ABLATIONS = ("jedp-drift", "jedp-adaptive", "jedp-oracle", "ppo-absolute", "jedp-absolute")
+ABLATIONS = ("jedp-drift", "jedp-adaptive", "jedp-oracle", "jedp-rr", "jedp-residual", "ppo-absolute", "jedp-absolute")
 
 
 def _random_actions(n: int, seed: int = 0) -> list[np.ndarray]:
@@ -51,6 +51,14 @@ def _rollout(env: gym.Env, actions, seed: int = 3):
         if terminated or truncated:
             break
     return np.stack(observations), np.array(rewards), infos
+
+
+def _stack(env: gym.Env) -> list[gym.Env]:
+    """The env and every env it wraps, outermost first."""
+    out = [env]
+    while isinstance(out[-1], gym.Wrapper):
+        out.append(out[-1].env)
+    return out
 
 
 # ---------------------------------------------------------------- drift-corrected J
@@ -301,7 +309,7 @@ def test_ablation_methods_are_registered_outside_the_default_study():
     colors = [m.color for m in METHODS.values()]
     assert len(set(colors)) == len(colors)
     flags = {get_method(n).observation_flags({"features": "all"}) for n in ("jedp", *ABLATIONS)}
-    assert len(flags) == 6, "fine-tuning across methods must be refused"
+    assert len(flags) == len(ABLATIONS) + 1, "fine-tuning across methods must be refused"
 
 
 @pytest.mark.parametrize("name", ABLATIONS)
@@ -313,6 +321,8 @@ def test_method_envs_match_their_observation_dim(name, features):
         "jedp-drift": augmented_dim(features),
         "jedp-adaptive": augmented_dim(features),
         "jedp-oracle": augmented_dim(features),
+        "jedp-rr": augmented_dim(features) + 5,
+        "jedp-residual": augmented_dim(features) + 5,
         "ppo-absolute": 18,
         "jedp-absolute": augmented_dim(features, ABSOLUTE_OBS_LAYOUT),
     }[name]
@@ -321,7 +331,7 @@ def test_method_envs_match_their_observation_dim(name, features):
         assert env.observation_space.shape == (expected,)
         obs, _ = env.reset(seed=0)
         assert obs.shape == (expected,)
-        jac = env if isinstance(env, JacobianExploration) else None
+        jac = next((e for e in _stack(env) if isinstance(e, JacobianExploration)), None)
         if name == "jedp-drift":
             assert jac.drift_correction and jac.exploration == "every_step"
         if name == "jedp-adaptive":

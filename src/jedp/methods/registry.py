@@ -1,5 +1,6 @@
 """The method registry: the paper's PPO-RL and JEDP-RL, the FrameStack-PPO and Recurrent-PPO baselines, and the
-JEDP ablations (drift-corrected J, adaptive exploration, the oracle J, the paper-literal absolute observation)."""
+JEDP ablations (drift-corrected J, adaptive exploration, the oracle J, the paper-literal absolute observation), and
+the learners that use J as the resolved-rate controllers do (a feature, a residual policy)."""
 
 from __future__ import annotations
 
@@ -11,9 +12,10 @@ from typing import Any
 
 import gymnasium as gym
 
-from jedp.envs.layout import ABSOLUTE_OBS_LAYOUT, OBS_LAYOUT
+from jedp.envs.layout import ABSOLUTE_OBS_LAYOUT, ACT_DIM, OBS_LAYOUT
 from jedp.jacobian.wrapper import DEFAULT_THRESHOLD_MM, JacobianExploration, augmented_dim
 from jedp.methods.framestack import FRAME_STACK, StackedObservations
+from jedp.methods.resolved_rate import ResidualResolvedRate, ResolvedRateFeature
 
 
 @dataclass(frozen=True)
@@ -316,6 +318,47 @@ register(
         step_cost=JEDP_STEP_COST,
         in_default_study=False,
         fixed_settings=_ORACLE,
+    )
+)
+
+
+# ----------------------------------------------------------------------------- J used as the controllers use it
+# The resolved-rate action on the paper's physical J (jedp.methods.resolved_rate), as a feature and as the base
+# of a residual policy; both realizable, both out of the default study.
+def _rr_dim(settings: Mapping[str, Any]) -> int:
+    return augmented_dim(settings.get("features", "all")) + ACT_DIM
+
+
+register(
+    Method(
+        name="jedp-rr",
+        label="JEDP-RL + resolved-rate feature",
+        color="tab:gray",
+        summary="JEDP-RL whose observation also holds the resolved-rate action 0.8 pinv(J_tip^T)(target - tip) "
+        "on its probed J (5 more inputs)",
+        wrap=lambda env, settings: ResolvedRateFeature(_jedp_wrap(_relative(env, "jedp-rr"), settings)),
+        observation_dim=_rr_dim,
+        observation_flags=_jedp_flags("jedp-rr"),
+        settings_keys=("features",),
+        step_cost=JEDP_STEP_COST,
+        in_default_study=False,
+    )
+)
+register(
+    Method(
+        name="jedp-residual",
+        label="Residual PPO on resolved rate",
+        color="gold",
+        summary="a residual policy: PPO's action added to the resolved-rate action on the probed J (the "
+        "jedp-rr observation); a zero policy is the jacobian-physical controller",
+        wrap=lambda env, settings: ResidualResolvedRate(
+            ResolvedRateFeature(_jedp_wrap(_relative(env, "jedp-residual"), settings))
+        ),
+        observation_dim=_rr_dim,
+        observation_flags=_jedp_flags("jedp-residual"),
+        settings_keys=("features",),
+        step_cost=JEDP_STEP_COST,
+        in_default_study=False,
     )
 )
 register(

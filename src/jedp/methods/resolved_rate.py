@@ -1,0 +1,107 @@
+"""Learners that use the probed J as the resolved-rate controllers do (the Jacobian-and-learners issue).
+
+The ``jacobian`` controllers turn J into an action analytically, ``a_rr = gain * pinv(J_tip^T) (target - tip)``,
+and succeed; PPO fed vec(J) must learn that inversion from 75 numbers. These wrappers hand it over:
+
+- ``ResolvedRateFeature`` appends ``a_rr`` (5 values) to JEDP-RL's observation ``[o, vec(J)]``;
+- ``ResidualResolvedRate`` also adds ``a_rr`` to the policy's action: the env receives
+  ``clip(a_policy + a_rr)``, so a policy that outputs zero is the resolved-rate controller on the same probes.
+
+``a_rr`` is computed from what the robot observes: the tip block of the J in the observation (unshrunk: the
+ridge estimate divided by its shrinkage ``delta^2 / (delta^2 + ridge)``, exact for the diagonal probe matrix)
+and the observed tip - target. With the paper's physical probes (the registered ``jedp-rr`` and
+``jedp-residual``) both learners stay realizable. A failed probing (J zero) gives ``a_rr = 0``.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from jedp.envs.layout import ACT_DIM, ACTION_LIMIT
+from jedp.jacobian.estimator import shrinkage
+from jedp.jacobian.wrapper import JacobianExploration
+
+#: The resolved-rate gain and pinv cut-off of the ``jacobian`` controllers (``jedp.controllers.resolved_rate``).
+GAIN = 0.8
+RCOND = 1e-3
+
+
+def resolved_rate_action(jac_tip: np.ndarray, error_mm: np.ndarray, gain: float = GAIN) -> np.ndarray:
+    """``clip(gain * pinv(J_tip^T) error)`` for a tip Jacobian ``jac_tip`` (actions x 3), ``error = target - tip``."""
+    a = gain * (np.linalg.pinv(np.asarray(jac_tip, np.float64).T, rcond=RCOND) @ np.asarray(error_mm, np.float64))
+    return np.clip(a, -ACTION_LIMIT, ACTION_LIMIT)
+
+
+class ResolvedRateFeature(gym.ObservationWrapper[np.ndarray, np.ndarray, np.ndarray]):
+    """JEDP-RL's observation ``[o, vec(J)]`` with the resolved-rate action on its J appended.
+
+    ## Observation
+    | entries                   | meaning                                                                  |
+    |---------------------------|--------------------------------------------------------------------------|
+    | ``0 .. d + 5k - 1``       | ``JacobianExploration``'s ``[o_t, vec(J)]``                               |
+    | ``d + 5k .. d + 5k + 4``  | ``a_rr = clip(gain * pinv(J_tip^T) (target - tip))``, in action units     |
+
+    ## Arguments
+    | argument | default | meaning                                                          |
+    |----------|---------|------------------------------------------------------------------|
+    | ``env``  | -       | a ``JacobianExploration`` (any mode and features)                 |
+    | ``gain`` | 0.8     | the resolved-rate gain (the ``jacobian`` controllers')            |
+    """
+
+    def __init__(self, env: gym.Env, gain: float = GAIN) -> None:
+        super().__init__(env)
+        if not isinstance(env, JacobianExploration):
+            raise ValueError(f"ResolvedRateFeature wraps a JacobianExploration, got {type(env).__name__}")
+        if not (np.isfinite(gain) and gain > 0):
+            raise ValueError(f"gain must be finite and > 0, got {gain!r}")
+        self.gain = float(gain)
+        layout = env.unwrapped.layout
+        self._dim = layout.dim
+        self._tip = layout.slice("tip")
+        if getattr(env.unwrapped, "observation_mode", "relative") != "relative":
+            raise ValueError("ResolvedRateFeature reads the relative (tip - target) observation")
+        self._unshrink = 1.0 / shrinkage(env.delta, env.ridge)
+        self._d_f = env.d_f
+        base = env.observation_space
+        self.observation_space = spaces.Box(
+            np.concatenate([base.low, np.full(ACT_DIM, -ACTION_LIMIT, np.float32)]),
+            np.concatenate([base.high, np.full(ACT_DIM, ACTION_LIMIT, np.float32)]),
+            dtype=np.float32,
+        )
+        self.last_resolved_rate = np.zeros(ACT_DIM)
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        jac = observation[self._dim :].reshape(ACT_DIM, self._d_f).astype(np.float64) * self._unshrink
+        # The J features start with the tip columns in both layouts of J ("all": the observation's order).
+        error = -observation[self._tip].astype(np.float64)  # the observation's tip entries are tip - target
+        self.last_resolved_rate = resolved_rate_action(jac[:, : self._tip.stop - self._tip.start], error, self.gain)
+        return np.concatenate([observation, self.last_resolved_rate.astype(np.float32)])
+
+
+class ResidualResolvedRate(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
+    """A residual policy on the resolved-rate controller: the env receives ``clip(action + a_rr)``.
+
+    The observation is ``ResolvedRateFeature``'s (it carries ``a_rr``, so the policy sees what it corrects);
+    ``info["resolved_rate_action"]`` holds the ``a_rr`` the step added.
+
+    ## Action
+    Box [-0.4, 0.4]^5, the residual, added to ``a_rr`` of the current observation and clipped to the box.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        if not isinstance(env, ResolvedRateFeature):
+            raise ValueError(f"ResidualResolvedRate wraps a ResolvedRateFeature, got {type(env).__name__}")
+        self._feature = env
+
+    def step(self, action):
+        a = np.asarray(action, np.float64)
+        if a.shape != (ACT_DIM,) or not np.isfinite(a).all():
+            return self.env.step(action)  # the env's own clear error for a malformed action
+        added = self._feature.last_resolved_rate.copy()
+        obs, reward, terminated, truncated, info = self.env.step(np.clip(a + added, -ACTION_LIMIT, ACTION_LIMIT))
+        info = dict(info)
+        info["resolved_rate_action"] = added
+        return obs, reward, terminated, truncated, info
