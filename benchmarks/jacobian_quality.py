@@ -372,6 +372,17 @@ def figure(results: dict, path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
+def _rounded(x):
+    """JSON-ready per-state scores: 4 decimals, NaN (undefined) as null."""
+    if isinstance(x, float):
+        return None if x != x else round(x, 4)
+    if isinstance(x, list):
+        return [_rounded(v) for v in x]
+    if isinstance(x, dict):
+        return {k: _rounded(v) for k, v in x.items()}
+    return x
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--envs", nargs="+", default=list(PPO_RUNS))
@@ -401,7 +412,8 @@ def main() -> None:
     figure(results, out.with_suffix(".png"))
     text = report(results, args, time.time() - t0)
     out.write_text(text)
-    out.with_suffix(".json").write_text(json.dumps({"machine": machine_info(), "results": results}))
+    record = {"machine": machine_info(), "results": _rounded(results)}
+    out.with_suffix(".json").write_text(json.dumps(record, separators=(",", ":")))
     print(text)
 
 
