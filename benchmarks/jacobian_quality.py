@@ -352,22 +352,30 @@ def report(results: dict, args, wall_s: float) -> str:
 
 
 def figure(results: dict, path: Path) -> None:
+    """Box plots of the tip-block cosine per scheme: a row per driver, a column per env."""
     from jedp.report.study_figures import plt
 
-    cells = [(e, d) for e, per in results.items() for d in per["drivers"]]
-    fig, axes = plt.subplots(1, len(cells), figsize=(3.6 * len(cells), 3.8), sharey=True, squeeze=False)
-    for ax, (env_id, driver) in zip(axes[0], cells, strict=True):
-        cell = results[env_id]["drivers"][driver]
-        data = []
-        for scheme in SCHEMES:
-            v = [r["tip position"][0] for r in scheme_scores(cell, scheme)]
-            data.append([x for x in v if np.isfinite(x)] or [np.nan])
-        ax.boxplot(data, showfliers=False)
-        ax.set_xticks(range(1, len(SCHEMES) + 1), list(SCHEMES), rotation=45, ha="right")
-        ax.set_title(f"{env_id.split('/')[1]}, {driver}", fontsize=9)
-        ax.axhline(0.8, color="grey", lw=0.8, ls="--")
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("cosine with the decision-level J (tip block)")
+    envs = list(results)
+    drivers = list(next(iter(results.values()))["drivers"])
+    fig, axes = plt.subplots(
+        len(drivers), len(envs), figsize=(3.8 * len(envs), 3.3 * len(drivers)), sharey=True, squeeze=False
+    )
+    for row, driver in enumerate(drivers):
+        for col, env_id in enumerate(envs):
+            ax = axes[row][col]
+            cell = results[env_id]["drivers"][driver]
+            data = []
+            for scheme in SCHEMES:
+                v = [r["tip position"][0] for r in scheme_scores(cell, scheme)]
+                data.append([x for x in v if x is not None and np.isfinite(x)] or [np.nan])
+            ax.boxplot(data, showfliers=False)
+            ax.set_xticks(range(1, len(SCHEMES) + 1), list(SCHEMES) if row == len(drivers) - 1 else [""] * len(SCHEMES))
+            if row == len(drivers) - 1:
+                ax.tick_params(axis="x", labelrotation=40)
+            ax.set_title(f"{env_id.split('/')[1]}, states of {'PPO-RL' if driver == 'ppo' else driver}", fontsize=9)
+            ax.axhline(0.8, color="grey", lw=0.8, ls="--")
+            ax.grid(alpha=0.3)
+        axes[row][0].set_ylabel("tip-block cosine with\nthe decision-level J")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -393,7 +401,12 @@ def main() -> None:
     ap.add_argument("--closed-loop-steps", type=int, default=2000)
     ap.add_argument("--eval-seed", type=int, default=1000)
     ap.add_argument("--out", default="benchmarks/results/jacobian_quality.md")
+    ap.add_argument("--replot", action="store_true", help="redraw the figure from the committed JSON; measure nothing")
     args = ap.parse_args()
+    if args.replot:
+        out = Path(args.out)
+        figure(json.loads(out.with_suffix(".json").read_text())["results"], out.with_suffix(".png"))
+        return
     t0 = time.time()
     results: dict = {}
     for env_id in args.envs:
