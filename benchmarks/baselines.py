@@ -278,6 +278,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     ap.add_argument("--address", default=None, help="with --executor ray: the cluster to join, e.g. HEAD:6379")
     ap.add_argument(
+        "--ray-cpus",
+        type=int,
+        default=None,
+        help="with --executor ray and no --address: the local Ray instance's logical CPUs (default: the cores). A "
+        "2-env training takes 2 but, its threads sharing one GIL, uses about one core (JEDP variants), so 4 on "
+        "2 cores runs two side by side",
+    )
+    ap.add_argument(
         "--with-study-seeds",
         type=int,
         default=0,
@@ -290,6 +298,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args = ap.parse_args(argv)
     if args.address is not None and args.executor != "ray":
         ap.error("--address is for --executor ray")
+    if args.ray_cpus is not None and (args.executor != "ray" or args.address is not None or args.ray_cpus < 1):
+        ap.error("--ray-cpus is for --executor ray without --address, and must be >= 1")
     if args.controller_seeds < 1:
         ap.error(f"--controller-seeds must be >= 1, got {args.controller_seeds}")
     try:
@@ -304,7 +314,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    executor = RayExecutor(address=args.address) if args.executor == "ray" else LocalExecutor()
+    local = {"num_cpus": args.ray_cpus} if args.ray_cpus else {}
+    executor = RayExecutor(address=args.address, init_kwargs=local) if args.executor == "ray" else LocalExecutor()
     cmd = ["python", "benchmarks/baselines.py", *(sys.argv[1:] if argv is None else argv)]
     t0 = time.time()
     train_env = ANATOMY_SETS[args.anatomies][0]
