@@ -15,7 +15,7 @@ from pathlib import Path
 
 def _env_kwargs(args) -> dict:
     kw = {}
-    for name in ("young_modulus", "peristalsis_scale", "poisson_ratio", "tissue_young_modulus"):
+    for name in ("young_modulus", "peristalsis_scale", "poisson_ratio", "tissue_young_modulus", "tip_noise_mm"):
         v = getattr(args, name, None)
         if v is not None:
             kw[name] = v
@@ -108,6 +108,14 @@ def _add_env_args(
         "anatomy wall Young's modulus in Pa (default: "
         + ", ".join(f"{n} {e.tissue_young_modulus:g}" for n, e in ANATOMIES.items() if e.tissue_young_modulus)
         + ")",
+        default=None,
+    )
+    _number(
+        p,
+        "--tip-noise-mm",
+        Range(float, 0),
+        "tip-sensor noise, Gaussian SD per axis in mm on every observed tip position (default: 0, the paper's; "
+        "electromagnetic trackers jitter by ~0.1-0.2 mm, see docs/environments.md)",
         default=None,
     )
     p.add_argument(
@@ -234,6 +242,7 @@ def cmd_evaluate(args) -> int:
         young_modulus=args.young_modulus,
         peristalsis_scale=args.peristalsis_scale,
         tissue_young_modulus=args.tissue_young_modulus,
+        tip_noise_mm=args.tip_noise_mm,
         seed=args.seed,
         out=args.out,
     )

@@ -36,6 +36,8 @@ _OBS_BOUNDS = {
 
 
 FRAMING_CAMERA = "frame"
+#: Mixed into the tip sensor's seed, so its noise is a stream of its own (``EndoscopeEnv._seed_noise``).
+_NOISE_STREAM = 0x71D5
 """``render_rgb``'s default view: a free camera that frames the whole scene (the model's ``side`` and ``top``
 cameras are fixed and crop the larger v1 stomach)."""
 
@@ -116,6 +118,14 @@ class EndoscopeEnv(gym.Env):
     | ``insertion_gain_mm``| 2.5      | insertion per unit action                                 |
     | ``probe_period_s``  | 0.02      | duration of one exploratory probe (``probe``)             |
     | ``observation``     | ``"relative"`` | ``"relative"`` (15-D, tip - target) or ``"absolute"`` (18-D: tip, target) |
+    | ``tip_noise_mm``    | 0         | tip-sensor noise: Gaussian SD per axis (mm) on every observed tip position |
+
+    ``tip_noise_mm`` models an electromagnetic tip tracker's jitter: independent Gaussian noise on the tip
+    position of every observation (the policy's and every probe's; the tip velocity is the simulator's), never
+    on the physics, the reward or success; its generator is seeded from the reset's seed as a stream apart from
+    the env's own draws. 0 (the default) is the paper's noise-free sensor, bit for bit. The controllers of
+    ``jedp.controllers`` read the tip from the physics and do not see it. ``docs/environments.md`` gives the
+    measured jitter of commercial trackers.
     | ``render_mode``     | None      | ``"rgb_array"`` or ``"human"``                            |
     | ``camera``          | ``"frame"`` | ``"frame"`` (frames the anatomy and target), ``"side"`` or ``"top"`` |
 
@@ -138,6 +148,8 @@ class EndoscopeEnv(gym.Env):
     _obs_low, _obs_high = _OBS_BOUNDS["relative"]
     #: ``probe_sequence`` runs collision-free probes as one rollout (False: one by one; the same numbers).
     batch_probes: bool = True
+    tip_noise_mm: float = 0.0
+    _noise_rng: np.random.Generator | None = None
 
     def __init__(
         self,
@@ -153,6 +165,7 @@ class EndoscopeEnv(gym.Env):
         insertion_gain_mm: float = 2.5,
         probe_period_s: float = 0.02,
         observation: str = "relative",
+        tip_noise_mm: float = 0.0,
         success_radius_mm: float = 3.0,
         progress_weight: float = 1.0,
         step_penalty: float = 0.05,
@@ -179,6 +192,9 @@ class EndoscopeEnv(gym.Env):
         ):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        if not (isinstance(tip_noise_mm, int | float) and math.isfinite(tip_noise_mm) and tip_noise_mm >= 0):
+            raise ValueError(f"tip_noise_mm must be a finite number >= 0 (mm, SD per axis), got {tip_noise_mm!r}")
+        self.tip_noise_mm = float(tip_noise_mm)
         robot = robot or RobotConfig()
         overrides = {
             k: float(v)
@@ -269,6 +285,8 @@ class EndoscopeEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
+        if self.tip_noise_mm > 0:
+            self._seed_noise(seed)
         self._frame_cam = None  # re-framed at the episode's first frame
         options = options or {}
         n = len(self.target_positions_mm)
@@ -417,6 +435,14 @@ class EndoscopeEnv(gym.Env):
         # minimum/maximum: np.clip's numbers at a fraction of its call overhead (every step).
         return np.minimum(np.maximum(a, -ACTION_LIMIT), ACTION_LIMIT) if clip else a
 
+    def _seed_noise(self, seed: int | None) -> None:
+        """The tip sensor's own generator: from the reset's seed (a stream apart from the env's, so the noise
+        never shifts the targets or phases it draws), or once from the env's generator when reset unseeded."""
+        if seed is not None:
+            self._noise_rng = np.random.default_rng([int(seed), _NOISE_STREAM])
+        elif self._noise_rng is None:
+            self._noise_rng = np.random.default_rng([int(self.np_random.integers(2**63)), _NOISE_STREAM])
+
     def _sample_decision_tip(self) -> None:
         """Add the tip's displacement since the previous decision to ``path_per_decision_mm``."""
         tip = self.physics.tip_pos_mm.copy()
@@ -447,6 +473,10 @@ class EndoscopeEnv(gym.Env):
         obs[k + 7] = p.insertion_mm
         obs[k + 8 : k + 11] = p.contact_force_n
         obs[k + 11] = 1.0 if p.in_contact else 0.0
+        if self.tip_noise_mm > 0:  # the tip sensor: every observed tip position, never the physics
+            if self._noise_rng is None:
+                self._seed_noise(None)
+            obs[0:3] += self._noise_rng.normal(0.0, self.tip_noise_mm, 3)
         if not np.isfinite(obs).all():
             np.nan_to_num(obs, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         np.minimum(np.maximum(obs, self._obs_low, out=obs), self._obs_high, out=obs)  # np.clip's numbers

@@ -89,12 +89,15 @@ def code_version() -> str:
     return f"jedp {jedp.__version__}" + (f" ({rev})" if rev else "")
 
 
-def _conditions(young_modulus, peristalsis_scale, tissue_young_modulus) -> dict[str, float | None]:
-    return {
+def _conditions(young_modulus, peristalsis_scale, tissue_young_modulus, tip_noise_mm=None) -> dict[str, float | None]:
+    out = {
         "young_modulus": young_modulus,
         "peristalsis_scale": peristalsis_scale,
         "tissue_young_modulus": tissue_young_modulus,
     }
+    if tip_noise_mm is not None:  # only when given: the names and records of noise-free evaluations stay as they were
+        out["tip_noise_mm"] = tip_noise_mm
+    return out
 
 
 def _default_out(folder_: Path, env_id: str, target_list: str, conditions: dict, seed: int) -> Path:
@@ -102,6 +105,7 @@ def _default_out(folder_: Path, env_id: str, target_list: str, conditions: dict,
     tag = (
         f"{env_id.replace('/', '-')}__{target_list}__E{c['young_modulus'] or 'def'}"
         f"__P{c['peristalsis_scale'] or 'def'}__T{c['tissue_young_modulus'] or 'def'}"
+        + (f"__N{c['tip_noise_mm']:g}" if c.get("tip_noise_mm") is not None else "")
     )
     return folder_ / f"{tag}__s{seed}.json"
 
@@ -162,6 +166,7 @@ def evaluate_run(
     young_modulus: float | None = None,
     peristalsis_scale: float | None = None,
     tissue_young_modulus: float | None = None,
+    tip_noise_mm: float | None = None,
     seed: int = 0,
     out: str | Path | None = None,
     progress: bool = True,
@@ -170,7 +175,7 @@ def evaluate_run(
     """Evaluate ``run_dir``'s final policy; write and return the JSON result."""
     check_steps(total_steps)
     policy = TrainedPolicy(run_dir)
-    conditions = _conditions(young_modulus, peristalsis_scale, tissue_young_modulus)
+    conditions = _conditions(young_modulus, peristalsis_scale, tissue_young_modulus, tip_noise_mm)
     env, meta = make_eval_env(run_dir, env_id, target_list=target_list, **conditions)
     folder.check_observation_compatible(policy.obs_shape, env.observation_space.shape, str(run_dir))
     record = {
@@ -208,6 +213,7 @@ def evaluate_controller(
     young_modulus: float | None = None,
     peristalsis_scale: float | None = None,
     tissue_young_modulus: float | None = None,
+    tip_noise_mm: float | None = None,
     seed: int = 0,
     out: str | Path | None = None,
     progress: bool = True,
@@ -218,7 +224,7 @@ def evaluate_controller(
     from jedp.controllers import make_controller
 
     check_steps(total_steps)
-    conditions = _conditions(young_modulus, peristalsis_scale, tissue_young_modulus)
+    conditions = _conditions(young_modulus, peristalsis_scale, tissue_young_modulus, tip_noise_mm)
     kwargs = {k: v for k, v in conditions.items() if v is not None}
     env = gym.make(env_id, target_list=target_list, **kwargs)
     policy = make_controller(controller, env)
