@@ -20,7 +20,16 @@ from jedp.methods.registry import default_study_methods
 
 STOMACH = "JEDP/Stomach-v0"
 STOMACH_V1 = "JEDP/Stomach-v1"
-ABLATIONS = ("jedp-drift", "jedp-adaptive", "jedp-oracle", "jedp-rr", "jedp-residual", "ppo-absolute", "jedp-absolute")
+ABLATIONS = (
+    "jedp-drift",
+    "jedp-adaptive",
+    "jedp-oracle",
+    "jedp-rr",
+    "jedp-residual",
+    "ppo-noise",
+    "ppo-absolute",
+    "jedp-absolute",
+)
 
 
 def _random_actions(n: int, seed: int = 0) -> list[np.ndarray]:
@@ -278,6 +287,19 @@ def test_jacobian_over_the_absolute_observation():
         np.testing.assert_allclose(tip_obs[:, 18:].reshape(-1, 5, 3), j_abs[:, :, :3], atol=1e-4)
 
 
+def test_noise_control_is_the_plain_observation_plus_seeded_fresh_noise():
+    """``ppo-noise``: the plain env's 15 entries step for step, then 75 N(0, 1) values, new at every
+    observation and the same for the same reset seed."""
+    actions = _random_actions(6, seed=2)
+    plain, _, _ = _rollout(gym.make(STOMACH), actions)
+    runs = [_rollout(get_method("ppo-noise").make_env(STOMACH, {}, {}), actions)[0] for _ in range(2)]
+    np.testing.assert_array_equal(runs[0], runs[1])
+    np.testing.assert_array_equal(runs[0][:, : OBS_LAYOUT.dim], plain)
+    noise = runs[0][:, OBS_LAYOUT.dim :]
+    assert noise.shape[1] == 75 and abs(noise.std() - 1) < 0.15 and abs(noise.mean()) < 0.15
+    assert not np.array_equal(noise[0], noise[1])
+
+
 def test_oracle_learner_sees_the_plain_rollout_and_the_drift_free_jacobian():
     """``jedp-oracle``: the rewound probes leave the physics alone (its 15 entries are the plain env's step for
     step, in the moving Stomach-v1), and its J is the drift-corrected snapshot J at each state, which differs
@@ -323,6 +345,7 @@ def test_method_envs_match_their_observation_dim(name, features):
         "jedp-oracle": augmented_dim(features),
         "jedp-rr": augmented_dim(features) + 5,
         "jedp-residual": augmented_dim(features) + 5,
+        "ppo-noise": augmented_dim("all"),
         "ppo-absolute": 18,
         "jedp-absolute": augmented_dim(features, ABSOLUTE_OBS_LAYOUT),
     }[name]

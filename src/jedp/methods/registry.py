@@ -1,6 +1,7 @@
 """The method registry: the paper's PPO-RL and JEDP-RL, the FrameStack-PPO and Recurrent-PPO baselines, and the
-JEDP ablations (drift-corrected J, adaptive exploration, the oracle J, the paper-literal absolute observation), and
-the learners that use J as the resolved-rate controllers do (a feature, a residual policy)."""
+JEDP ablations (drift-corrected J, adaptive exploration, the oracle J, the paper-literal absolute observation),
+the learners that use J as the resolved-rate controllers do (a feature, a residual policy), and the noise-input
+control (JEDP-RL's input width without its information)."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import gymnasium as gym
 from jedp.envs.layout import ABSOLUTE_OBS_LAYOUT, ACT_DIM, OBS_LAYOUT
 from jedp.jacobian.wrapper import DEFAULT_THRESHOLD_MM, JacobianExploration, augmented_dim
 from jedp.methods.framestack import FRAME_STACK, StackedObservations
+from jedp.methods.noise_inputs import NoiseInputs
 from jedp.methods.resolved_rate import ResidualResolvedRate, ResolvedRateFeature
 
 
@@ -358,6 +360,20 @@ register(
         observation_flags=_jedp_flags("jedp-residual"),
         settings_keys=("features",),
         step_cost=JEDP_STEP_COST,
+        in_default_study=False,
+    )
+)
+#: JEDP-RL's J inputs (5 actions x 15 features): the control's noise width.
+_J_WIDTH = augmented_dim("all") - OBS_LAYOUT.dim
+register(
+    Method(
+        name="ppo-noise",
+        label="PPO-RL + 75 noise inputs",
+        color="darkgreen",
+        summary="control: PPO-RL with JEDP-RL's input width filled by i.i.d. N(0, 1) noise (does width alone hurt?)",
+        wrap=lambda env, settings: NoiseInputs(_relative(env, "ppo-noise"), _J_WIDTH),
+        observation_dim=lambda settings: OBS_LAYOUT.dim + _J_WIDTH,
+        observation_flags=lambda settings: "--method ppo-noise",
         in_default_study=False,
     )
 )
