@@ -9,7 +9,7 @@ the difference in final training SR (async - lockstep) lies within +-10 SR point
   plateau level of ``jedp.runs.learning``, the statistics issue's rule); beside it the Table I evaluation of
   its final policy (deterministic, ``--eval-steps`` on targetlist ``--target-list``, evaluation seed 1000 + seed).
 - **Seeds needed**: with seed-to-seed SD ``s`` per arm, the Welch interval's half-width is about
-  ``t * s * sqrt(2 / n)``; ``n = 2 (t s / 10)^2`` seeds per arm (s = 25: 49; the 5-seed v1 study's PPO-RL
+  ``t * s * sqrt(2 / n)``; ``n = 2 (t s / 10)^2`` seeds per arm (s = 25: 50; the 5-seed v1 study's PPO-RL
   training SR has s = 18.5: 27). The report prints the estimate from the seeds recorded so far.
 - **Across sessions**: every finished seed of an arm goes into the record (``--record``, committed JSON: the
   outcome, the evaluation, a 40-point training-SR curve for the figure, the machine), and a later call skips
@@ -198,29 +198,39 @@ def report(rec: dict, out: Path, command: str) -> str:
     need = seeds_needed(pooled) if math.isfinite(pooled) else None
     half = (hi - lo) / 2 if math.isfinite(lo) else float("nan")
     powered = len(seeds) >= MIN_SEEDS and math.isfinite(half) and half <= TARGET_HALF_WIDTH
+
+    def num(x: float, fmt: str = ".1f") -> str:
+        return format(x, fmt) if math.isfinite(x) else "n/a"
+
     lines += [
-        f"**{len(seeds)} seeds per arm** ({seeds[0]}-{seeds[-1]}"
+        f"**{len(seeds)} seed{'s' if len(seeds) > 1 else ''} per arm** ({seeds[0]}-{seeds[-1]}"
         + ("" if seeds == list(range(seeds[0], seeds[-1] + 1)) else ", with gaps")
         + ").",
         "",
         "| | lockstep | async | async - lockstep [95 % Welch interval] |",
         "|---|---:|---:|---:|",
-        f"| final training SR % (mean, SD over seeds) | {fin['lockstep'].mean():.1f} ({sd['lockstep']:.1f}) "
-        f"| {fin['async'].mean():.1f} ({sd['async']:.1f}) | **{d:+.1f}** [{lo:+.1f}, {hi:+.1f}] |",
+        f"| final training SR % (mean, SD over seeds) | {fin['lockstep'].mean():.1f} ({num(sd['lockstep'])}) "
+        f"| {fin['async'].mean():.1f} ({num(sd['async'])}) | **{d:+.1f}** [{num(lo, '+.1f')}, {num(hi, '+.1f')}] |",
         f"| Table I SR % (mean) | {evs['lockstep'].mean():.1f} | {evs['async'].mean():.1f} "
-        f"| {de:+.1f} [{loe:+.1f}, {hie:+.1f}] |",
+        f"| {de:+.1f} [{num(loe, '+.1f')}, {num(hie, '+.1f')}] |",
         f"| runs at plateau | {sum(arms['lockstep'][s]['at_plateau'] for s in seeds)}/{len(seeds)} "
         f"| {sum(arms['async'][s]['at_plateau'] for s in seeds)}/{len(seeds)} | |",
         f"| training wall time per run [s] (median; other work beside some) "
         f"| {np.median([arms['lockstep'][s]['train_wall_s'] for s in seeds]):.0f} "
         f"| {np.median([arms['async'][s]['train_wall_s'] for s in seeds]):.0f} | |",
         "",
-        f"Interval half-width {half:.1f} SR points against the goal of {TARGET_HALF_WIDTH:.0f}: "
+        f"Interval half-width {num(half)} SR points against the goal of {TARGET_HALF_WIDTH:.0f}: "
         + (
             "**powered**."
             if powered
-            else f"**not yet powered**; at the pooled SD so far ({pooled:.1f}) the goal needs about "
-            f"{max(need or 0, MIN_SEEDS)} seeds per arm (at least {MIN_SEEDS})."
+            else "**not yet powered**; "
+            + (
+                f"at the pooled SD so far ({pooled:.1f}) the goal needs about {max(need or 0, MIN_SEEDS)} seeds "
+                f"per arm (at least {MIN_SEEDS})."
+                if need is not None
+                else f"an SD needs 2 seeds; at the study's PPO-RL SD (18.5) the goal needs about "
+                f"{seeds_needed(18.5)} seeds per arm, at 25 about {seeds_needed(25.0)}."
+            )
         ),
         "",
         "| seed | lockstep final train SR | async final train SR | lockstep Table I SR | async Table I SR |",
