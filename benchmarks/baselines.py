@@ -326,6 +326,9 @@ def main(argv: list[str] | None = None) -> int:
     for seeds, names, _ in groups:
         rows.update(study_rows(evals, names, seeds))
     b = learners.steps
+    from jedp.runs.machine import tally_machines, tally_text
+
+    made_on = tally_text(tally_machines([evals[k].get("machine") for k in evals]))
     header = "\n".join(
         [
             f"# Baselines in {train_env}",
@@ -335,6 +338,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{platform.platform()}, Python {platform.python_version()}, jedp {jedp.__version__}; "
             f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; this call {(time.time() - t0) / 60:.1f} min "
             f"(finished stages in `{args.study}` are reused, so a resumed call is shorter than the work it reports).",
+            f"Evaluations made on: {made_on}",
             "",
             " ".join(
                 [
