@@ -194,28 +194,40 @@ class Driver:
         return np.asarray(self.policy(obs[: OBS_LAYOUT.dim]), np.float64)
 
 
+def drive(env: gym.Env, driver: Driver, n_states: int, every: int, seed: int, sample) -> None:
+    """Run ``driver`` in ``env`` over targetlist B episodes (targets cycled from 0, reset seed ``seed``) and call
+    ``sample(action, info)`` before every ``every``-th decision's step, until it has been called ``n_states``
+    times."""
+    obs, info = env.reset(seed=seed, options={"target_index": 0})
+    driver.reset()
+    k = decisions = taken = 0
+    while taken < n_states:
+        action = driver(obs)
+        if decisions % every == 0:
+            sample(action, info)
+            taken += 1
+        obs, _, term, trunc, info = env.step(action)
+        decisions += 1
+        if term or trunc:
+            k += 1
+            obs, info = env.reset(options={"target_index": k % 10})
+            driver.reset()
+
+
 def sample_states(env_id: str, driver_kind: str, n_states: int, every: int, seed: int) -> dict:
     """Drive episodes, measure the shared-state schemes every ``every`` decisions, until ``n_states``."""
     env = gym.make(env_id, target_list="B")
     driver = Driver(driver_kind, env, env_id)
     probers = {name: JacobianExploration(env, ridge=0.0, **kw) for name, kw in SCHEMES.items() if name != "adaptive"}
     scores: dict[str, list] = {name: [] for name in probers}
-    contact = []
-    k, decisions = 0, 0
-    obs, _ = env.reset(seed=seed, options={"target_index": 0})
-    driver.reset()
-    while len(contact) < n_states:
-        action = driver(obs)
-        if decisions % every == 0:
-            for name, s in measure_state(env, probers, action).items():
-                scores[name].append(s)
-            contact.append(bool(env.unwrapped.physics.in_contact))
-        obs, _, term, trunc, _ = env.step(action)
-        decisions += 1
-        if term or trunc:
-            k += 1
-            obs, _ = env.reset(options={"target_index": k % 10})
-            driver.reset()
+    contact: list[bool] = []
+
+    def sample(action: np.ndarray, info: dict) -> None:
+        for name, s in measure_state(env, probers, action).items():
+            scores[name].append(s)
+        contact.append(bool(env.unwrapped.physics.in_contact))
+
+    drive(env, driver, n_states, every, seed, sample)
     env.close()
     return {"label": driver.label, "scores": scores, "in_contact": contact}
 
@@ -229,26 +241,18 @@ def sample_adaptive(env_id: str, driver_kind: str, n_states: int, every: int, se
     oracle_prober = JacobianExploration(env, ridge=0.0, **SCHEMES[ORACLE])
     base = env.unwrapped
     scores, probed = [], []
-    k, decisions = 0, 0
-    aug, info = wrapped.reset(seed=seed, options={"target_index": 0})
-    driver.reset()
-    while len(scores) < n_states:
-        action = driver(aug)
-        if decisions % every == 0:
-            j = wrapped._j_ls if wrapped._j_ls is not None else None
-            snap = base.save_state()
-            oracle = probe_j(oracle_prober)
-            base.restore_state(snap)
-            ref = decision_j(base, action)
-            base.restore_state(snap)
-            scores.append(block_scores(j, ref, oracle))
-            probed.append(bool(info.get("probed", True)))
-        aug, _, term, trunc, info = wrapped.step(action)
-        decisions += 1
-        if term or trunc:
-            k += 1
-            aug, info = wrapped.reset(options={"target_index": k % 10})
-            driver.reset()
+
+    def sample(action: np.ndarray, info: dict) -> None:
+        snap = base.save_state()
+        oracle = probe_j(oracle_prober)
+        base.restore_state(snap)
+        ref = decision_j(base, action)
+        base.restore_state(snap)
+        # The unshrunk J the wrapper holds: probed at this decision, or Broyden-updated since the last probing.
+        scores.append(block_scores(wrapped._j_ls, ref, oracle))
+        probed.append(bool(info.get("probed", True)))
+
+    drive(wrapped, driver, n_states, every, seed, sample)
     env.close()
     return {"scores": scores, "probed_share": float(np.mean(probed))}
 
