@@ -46,7 +46,7 @@ import numpy as np
 
 import jedp  # noqa: F401  (registers the envs)
 from jedp.envs.layout import ACTION_LIMIT, OBS_LAYOUT
-from jedp.jacobian import JacobianExploration
+from jedp.jacobian import JacobianExploration, resolved_rate_action
 from jedp.jacobian.estimator import DEFAULT_DELTA
 from jedp.runs.machine import machine_info, machine_line
 
@@ -69,7 +69,6 @@ PPO_RUNS = {
     "JEDP/Stomach-v1": "docs/study_v1/runs/JEDP-Stomach-v1__ppo__0__1797343744",
     "JEDP/Vessel-v1": "docs/study_v1/runs/JEDP-Vessel-v1__ppo__0__1797348127",
 }
-GAIN = 0.8
 TINY = 1e-9
 
 
@@ -104,7 +103,7 @@ def decision_j(base, action: np.ndarray, delta: float = DEFAULT_DELTA) -> np.nda
     """
     snap = base.save_state()
     try:
-        low, high = base.actuation_limits_mm
+        high = base.actuation_limits_mm[1]
         cmd, gains = base.physics.actuation_mm.copy(), base.action_gains_mm
         a0 = applied_action(base, action)
         o0, _, _, _, info = base.step(a0)
@@ -122,7 +121,6 @@ def decision_j(base, action: np.ndarray, delta: float = DEFAULT_DELTA) -> np.nda
             if info.get("sim_unstable"):
                 return None
             rows.append((o.astype(np.float64) - o0) / d)
-        del low
         return np.array(rows)
     finally:
         base.restore_state(snap)
@@ -269,7 +267,7 @@ def closed_loop_sr(env_id: str, scheme: str, steps: int, seed: int) -> dict:
     def policy(aug: np.ndarray) -> np.ndarray:
         jac = aug[OBS_LAYOUT.dim :].reshape(5, 3).astype(np.float64)
         err = -aug[tip].astype(np.float64)  # the observation's tip entries are tip - target
-        return np.clip(GAIN * (np.linalg.pinv(jac.T, rcond=1e-3) @ err), -ACTION_LIMIT, ACTION_LIMIT)
+        return resolved_rate_action(jac, err)
 
     res = run_sequence(env, policy, total_steps=steps, seed=seed)
     env.close()

@@ -9,9 +9,9 @@ import pytest
 import jedp  # noqa: F401  (registers the env ids)
 from jedp.controllers import make_controller
 from jedp.envs.layout import OBS_LAYOUT
-from jedp.jacobian import JacobianExploration, augmented_dim, shrinkage
+from jedp.jacobian import JacobianExploration, augmented_dim, resolved_rate_action, shrinkage
 from jedp.methods import get_method
-from jedp.methods.resolved_rate import ResidualResolvedRate, ResolvedRateFeature, resolved_rate_action
+from jedp.methods.resolved_rate import ResidualResolvedRate, ResolvedRateFeature
 from jedp.runs.config import default_jacobian_settings
 
 STOMACH = "JEDP/Stomach-v0"

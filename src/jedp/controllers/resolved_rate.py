@@ -13,8 +13,8 @@ import gymnasium as gym
 import numpy as np
 
 from jedp.controllers.base import Controller, register_controller
-from jedp.envs.layout import clip_action
-from jedp.jacobian import JacobianExploration, estimate_jacobian
+from jedp.jacobian import JacobianExploration, estimate_jacobian, resolved_rate_action
+from jedp.jacobian.estimator import RESOLVED_RATE_GAIN
 
 
 class _ResolvedRate(Controller):
@@ -40,7 +40,7 @@ class _ResolvedRate(Controller):
     mode = "snapshot"
     ridge = 0.0
 
-    def __init__(self, env: gym.Env, gain: float = 0.8) -> None:
+    def __init__(self, env: gym.Env, gain: float = RESOLVED_RATE_GAIN) -> None:
         super().__init__(env)
         self.gain = float(gain)
         self.probe = JacobianExploration(env, mode=self.mode, features="tip", ridge=self.ridge)
@@ -53,7 +53,7 @@ class _ResolvedRate(Controller):
 
     def step_toward_target(self, jac: np.ndarray) -> np.ndarray:
         err = self.base.target_mm - self.base.physics.tip_pos_mm
-        return clip_action(self.gain * (np.linalg.pinv(jac.T, rcond=1e-3) @ err))
+        return resolved_rate_action(jac, err, self.gain).astype(np.float32)
 
 
 @register_controller("jacobian")

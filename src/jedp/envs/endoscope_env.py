@@ -36,10 +36,10 @@ _OBS_BOUNDS = {
 
 
 FRAMING_CAMERA = "frame"
-#: Mixed into the tip sensor's seed, so its noise is a stream of its own (``EndoscopeEnv._seed_noise``).
-_NOISE_STREAM = 0x71D5
 """``render_rgb``'s default view: a free camera that frames the whole scene (the model's ``side`` and ``top``
 cameras are fixed and crop the larger v1 stomach)."""
+#: Mixed into the tip sensor's seed, so its noise is a stream of its own (``EndoscopeEnv._seed_noise``).
+_NOISE_STREAM = 0x71D5
 
 
 class EndoscopeEnv(gym.Env):
@@ -119,6 +119,8 @@ class EndoscopeEnv(gym.Env):
     | ``probe_period_s``  | 0.02      | duration of one exploratory probe (``probe``)             |
     | ``observation``     | ``"relative"`` | ``"relative"`` (15-D, tip - target) or ``"absolute"`` (18-D: tip, target) |
     | ``tip_noise_mm``    | 0         | tip-sensor noise: Gaussian SD per axis (mm) on every observed tip position |
+    | ``render_mode``     | None      | ``"rgb_array"`` or ``"human"``                            |
+    | ``camera``          | ``"frame"`` | ``"frame"`` (frames the anatomy and target), ``"side"`` or ``"top"`` |
 
     ``tip_noise_mm`` models an electromagnetic tip tracker's jitter: independent Gaussian noise on the tip
     position of every observation (the policy's and every probe's; the tip velocity is the simulator's), never
@@ -126,8 +128,6 @@ class EndoscopeEnv(gym.Env):
     the env's own draws. 0 (the default) is the paper's noise-free sensor, bit for bit. The controllers of
     ``jedp.controllers`` read the tip from the physics and do not see it. ``docs/environments.md`` gives the
     measured jitter of commercial trackers.
-    | ``render_mode``     | None      | ``"rgb_array"`` or ``"human"``                            |
-    | ``camera``          | ``"frame"`` | ``"frame"`` (frames the anatomy and target), ``"side"`` or ``"top"`` |
 
     ## Version history
     | id                   | what changed                                                              |

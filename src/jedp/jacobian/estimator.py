@@ -13,8 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from jedp.envs.layout import ACTION_LIMIT
+
 DEFAULT_RIDGE = 0.01
 DEFAULT_DELTA = 0.05
+#: The resolved-rate gain and pinv cut-off of the ``jacobian`` controllers and the J-using learners.
+RESOLVED_RATE_GAIN = 0.8
+RESOLVED_RATE_RCOND = 1e-3
 
 
 def estimate_jacobian(d_actions: np.ndarray, d_observations: np.ndarray, ridge: float = DEFAULT_RIDGE) -> np.ndarray:
@@ -45,3 +50,11 @@ def estimate_jacobian(d_actions: np.ndarray, d_observations: np.ndarray, ridge: 
 def shrinkage(delta: float, ridge: float = DEFAULT_RIDGE) -> float:
     """Factor ``delta^2 / (delta^2 + ridge)`` by which the ridge shrinks J for ``dA = delta I``."""
     return delta**2 / (delta**2 + ridge)
+
+
+def resolved_rate_action(jac_tip: np.ndarray, error_mm: np.ndarray, gain: float = RESOLVED_RATE_GAIN) -> np.ndarray:
+    """``clip(gain * pinv(J_tip^T) error)`` (float64) for a tip Jacobian ``jac_tip`` (actions x 3) and
+    ``error = target - tip``: the resolved-rate step, clipped to the action box."""
+    jac = np.asarray(jac_tip, np.float64)
+    a = gain * (np.linalg.pinv(jac.T, rcond=RESOLVED_RATE_RCOND) @ np.asarray(error_mm, np.float64))
+    return np.clip(a, -ACTION_LIMIT, ACTION_LIMIT)

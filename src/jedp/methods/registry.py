@@ -261,7 +261,6 @@ _drift_wrap = _jacobian(drift_correction=True)
 _adaptive_wrap = _jacobian(exploration="adaptive")
 #: The oracle J: rewound probes with the zero-action reference, whatever the run's mode says.
 _ORACLE = (("mode", "snapshot"), ("drift_correction", True))
-_oracle_wrap = _jacobian(**dict(_ORACLE))
 
 
 def _adaptive(env: gym.Env, settings: Mapping[str, Any]) -> gym.Env:
@@ -312,7 +311,8 @@ register(
         color="tab:olive",
         summary="upper bound: JEDP-RL on the drift-corrected snapshot J (rewound probes with a zero-action "
         "reference: the drift-free J of a frozen instant; a simulator oracle, not realizable)",
-        wrap=lambda env, settings: _oracle_wrap(_relative(env, "jedp-oracle"), {**settings, **dict(_ORACLE)}),
+        # The method's own settings replace the run's (Method.resolve_settings), so no contradiction can reach it.
+        wrap=lambda env, settings: _jedp_wrap(_relative(env, "jedp-oracle"), {**settings, **dict(_ORACLE)}),
         observation_dim=lambda settings: augmented_dim(settings.get("features", "all")),
         observation_flags=_jedp_flags("jedp-oracle"),
         settings_keys=("features",),

@@ -20,18 +20,8 @@ import numpy as np
 from gymnasium import spaces
 
 from jedp.envs.layout import ACT_DIM, ACTION_LIMIT
-from jedp.jacobian.estimator import shrinkage
+from jedp.jacobian.estimator import RESOLVED_RATE_GAIN, resolved_rate_action, shrinkage
 from jedp.jacobian.wrapper import JacobianExploration
-
-#: The resolved-rate gain and pinv cut-off of the ``jacobian`` controllers (``jedp.controllers.resolved_rate``).
-GAIN = 0.8
-RCOND = 1e-3
-
-
-def resolved_rate_action(jac_tip: np.ndarray, error_mm: np.ndarray, gain: float = GAIN) -> np.ndarray:
-    """``clip(gain * pinv(J_tip^T) error)`` for a tip Jacobian ``jac_tip`` (actions x 3), ``error = target - tip``."""
-    a = gain * (np.linalg.pinv(np.asarray(jac_tip, np.float64).T, rcond=RCOND) @ np.asarray(error_mm, np.float64))
-    return np.clip(a, -ACTION_LIMIT, ACTION_LIMIT)
 
 
 class ResolvedRateFeature(gym.ObservationWrapper[np.ndarray, np.ndarray, np.ndarray]):
@@ -50,7 +40,7 @@ class ResolvedRateFeature(gym.ObservationWrapper[np.ndarray, np.ndarray, np.ndar
     | ``gain`` | 0.8     | the resolved-rate gain (the ``jacobian`` controllers')            |
     """
 
-    def __init__(self, env: gym.Env, gain: float = GAIN) -> None:
+    def __init__(self, env: gym.Env, gain: float = RESOLVED_RATE_GAIN) -> None:
         super().__init__(env)
         if not isinstance(env, JacobianExploration):
             raise ValueError(f"ResolvedRateFeature wraps a JacobianExploration, got {type(env).__name__}")
