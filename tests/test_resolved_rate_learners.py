@@ -23,10 +23,11 @@ def _make(name: str, env_id: str = STOMACH) -> gym.Env:
 
 def test_feature_is_the_resolved_rate_action_on_the_observed_j_and_tip():
     env = _make("jedp-rr")
+    d = OBS_LAYOUT.dim
     obs, _ = env.reset(seed=2)
-    d = augmented_dim("all")
+    assert obs.shape == (d + 5,)  # [o, a_rr]: the registered learners do not feed vec(J)
     for a in [np.zeros(5), np.array([0.2, 0.0, -0.1, 0.0, 0.3])]:
-        jac = obs[OBS_LAYOUT.dim : d].reshape(5, OBS_LAYOUT.dim) / shrinkage(0.05, 0.01)
+        jac = env.env.last_jacobian.astype(np.float64) / shrinkage(0.05, 0.01)
         expected = resolved_rate_action(jac[:, :3], -obs[:3].astype(np.float64))
         np.testing.assert_allclose(obs[d:], expected, atol=1e-6)
         # It points the tip at the target: the move J predicts reduces the tip - target error.
@@ -75,6 +76,25 @@ def test_residual_adds_the_policy_action_and_refuses_a_nan():
     )
     with pytest.raises(ValueError, match="finite"):
         env.step(np.array([np.nan, 0, 0, 0, 0], np.float32))
+
+
+def test_jacobian_inputs_keeps_vec_j_before_the_same_feature():
+    """``jacobian_inputs=True`` is ``[o, vec(J), a_rr]``: the same a_rr as the registered ``[o, a_rr]``."""
+    wide = ResolvedRateFeature(JacobianExploration(gym.make(STOMACH)))
+    narrow = _make("jedp-rr")
+    d = augmented_dim("all")
+    obs_w, _ = wide.reset(seed=3)
+    obs_n, _ = narrow.reset(seed=3)
+    assert obs_w.shape == (d + 5,)
+    np.testing.assert_array_equal(obs_w[: OBS_LAYOUT.dim], obs_n[: OBS_LAYOUT.dim])
+    np.testing.assert_array_equal(obs_w[OBS_LAYOUT.dim : d], wide.env.last_jacobian.reshape(-1))
+    np.testing.assert_array_equal(obs_w[d:], obs_n[OBS_LAYOUT.dim :])
+
+
+def test_residual_starts_near_its_controller():
+    hp = get_method("jedp-residual").resolve_hyperparams({"ppo": {"policy_kwargs": {"net_arch": [8]}}})
+    assert hp["ppo"]["policy_kwargs"] == {"net_arch": [8], "log_std_init": -2.0}
+    assert "log_std_init" not in get_method("jedp-rr").resolve_hyperparams({"ppo": {}})["ppo"].get("policy_kwargs", {})
 
 
 def test_wrappers_refuse_the_wrong_inner_env():

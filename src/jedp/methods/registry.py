@@ -326,19 +326,30 @@ register(
 
 # ----------------------------------------------------------------------------- J used as the controllers use it
 # The resolved-rate action on the paper's physical J (jedp.methods.resolved_rate), as a feature and as the base
-# of a residual policy; both realizable, both out of the default study.
+# of a residual policy; both realizable, both out of the default study. Their observation is [o, a_rr]: vec(J)
+# stays out because 75 extra inputs cost PPO most of its SR whatever they hold (benchmarks/results/input_width.md).
+#: The residual policy's initial exploration (std e^-2 = 0.14 of the +-0.4 action box, where PPO-RL's is
+#: e^-0.5 = 0.61): residual RL starts near its base controller (Silver et al. 2018, Johannink et al. 2019);
+#: at PPO-RL's std the noise alone would swamp the resolved-rate action it corrects.
+RESIDUAL_LOG_STD_INIT = -2.0
+
+
+def _rr_wrap(name: str, env: gym.Env, settings: Mapping[str, Any]) -> ResolvedRateFeature:
+    return ResolvedRateFeature(_jedp_wrap(_relative(env, name), settings), jacobian_inputs=False)
+
+
 def _rr_dim(settings: Mapping[str, Any]) -> int:
-    return augmented_dim(settings.get("features", "all")) + ACT_DIM
+    return OBS_LAYOUT.dim + ACT_DIM
 
 
 register(
     Method(
         name="jedp-rr",
-        label="JEDP-RL + resolved-rate feature",
+        label="PPO + resolved-rate feature",
         color="tab:gray",
-        summary="JEDP-RL whose observation also holds the resolved-rate action 0.8 pinv(J_tip^T)(target - tip) "
-        "on its probed J (5 more inputs)",
-        wrap=lambda env, settings: ResolvedRateFeature(_jedp_wrap(_relative(env, "jedp-rr"), settings)),
+        summary="PPO-RL whose observation also holds the resolved-rate action 0.8 pinv(J_tip^T)(target - tip) on "
+        "the paper's physical probed J (20 inputs; vec(J) itself is not fed)",
+        wrap=lambda env, settings: _rr_wrap("jedp-rr", env, settings),
         observation_dim=_rr_dim,
         observation_flags=_jedp_flags("jedp-rr"),
         settings_keys=("features",),
@@ -352,15 +363,14 @@ register(
         label="Residual PPO on resolved rate",
         color="gold",
         summary="a residual policy: PPO's action added to the resolved-rate action on the probed J (the "
-        "jedp-rr observation); a zero policy is the jacobian-physical controller",
-        wrap=lambda env, settings: ResidualResolvedRate(
-            ResolvedRateFeature(_jedp_wrap(_relative(env, "jedp-residual"), settings))
-        ),
+        "jedp-rr observation, initial std 0.14); a zero policy is the jacobian-physical controller",
+        wrap=lambda env, settings: ResidualResolvedRate(_rr_wrap("jedp-residual", env, settings)),
         observation_dim=_rr_dim,
         observation_flags=_jedp_flags("jedp-residual"),
         settings_keys=("features",),
         step_cost=JEDP_STEP_COST,
         in_default_study=False,
+        policy_kwargs=(("log_std_init", RESIDUAL_LOG_STD_INIT),),
     )
 )
 #: JEDP-RL's J inputs (5 actions x 15 features): the control's noise width.

@@ -3,7 +3,8 @@
 The ``jacobian`` controllers turn J into an action analytically, ``a_rr = gain * pinv(J_tip^T) (target - tip)``,
 and succeed; PPO fed vec(J) must learn that inversion from 75 numbers. These wrappers hand it over:
 
-- ``ResolvedRateFeature`` appends ``a_rr`` (5 values) to JEDP-RL's observation ``[o, vec(J)]``;
+- ``ResolvedRateFeature`` appends ``a_rr`` (5 values) to JEDP-RL's observation ``[o, vec(J)]``, or with
+  ``jacobian_inputs=False`` (the registered learners) replaces vec(J) with it: ``[o, a_rr]``, 20 inputs;
 - ``ResidualResolvedRate`` also adds ``a_rr`` to the policy's action: the env receives
   ``clip(a_policy + a_rr)``, so a policy that outputs zero is the resolved-rate controller on the same probes.
 
@@ -11,6 +12,11 @@ and succeed; PPO fed vec(J) must learn that inversion from 75 numbers. These wra
 ridge estimate divided by its shrinkage ``delta^2 / (delta^2 + ridge)``, exact for the diagonal probe matrix)
 and the observed tip - target. With the paper's physical probes (the registered ``jedp-rr`` and
 ``jedp-residual``) both learners stay realizable. A failed probing (J zero) gives ``a_rr = 0``.
+
+Why the registered learners drop vec(J): ``benchmarks/results/input_width.md`` measured that 75 extra inputs
+cost PPO most of its training SR on Stomach-v1 whatever they carry (75 N(0, 1) inputs: 25 % against PPO-RL's
+75 %; the oracle J's 75: 23 %). Fed beside vec(J), ``a_rr`` would be tested under that width penalty; fed
+alone it tests what the issue asks, whether J used as the controllers use it helps a learner.
 """
 
 from __future__ import annotations
@@ -33,14 +39,17 @@ class ResolvedRateFeature(gym.ObservationWrapper[np.ndarray, np.ndarray, np.ndar
     | ``0 .. d + 5k - 1``       | ``JacobianExploration``'s ``[o_t, vec(J)]``                               |
     | ``d + 5k .. d + 5k + 4``  | ``a_rr = clip(gain * pinv(J_tip^T) (target - tip))``, in action units     |
 
+    With ``jacobian_inputs=False``: ``0 .. d - 1`` the observation ``o_t``, ``d .. d + 4`` ``a_rr``.
+
     ## Arguments
-    | argument | default | meaning                                                          |
-    |----------|---------|------------------------------------------------------------------|
-    | ``env``  | -       | a ``JacobianExploration`` (any mode and features)                 |
-    | ``gain`` | 0.8     | the resolved-rate gain (the ``jacobian`` controllers')            |
+    | argument          | default | meaning                                                              |
+    |-------------------|---------|----------------------------------------------------------------------|
+    | ``env``           | -       | a ``JacobianExploration`` (any mode and features)                     |
+    | ``gain``          | 0.8     | the resolved-rate gain (the ``jacobian`` controllers')                |
+    | ``jacobian_inputs`` | True  | keep vec(J) in the observation; False: ``[o_t, a_rr]`` (``d + 5``)     |
     """
 
-    def __init__(self, env: gym.Env, gain: float = RESOLVED_RATE_GAIN) -> None:
+    def __init__(self, env: gym.Env, gain: float = RESOLVED_RATE_GAIN, jacobian_inputs: bool = True) -> None:
         super().__init__(env)
         if not isinstance(env, JacobianExploration):
             raise ValueError(f"ResolvedRateFeature wraps a JacobianExploration, got {type(env).__name__}")
@@ -54,10 +63,12 @@ class ResolvedRateFeature(gym.ObservationWrapper[np.ndarray, np.ndarray, np.ndar
             raise ValueError("ResolvedRateFeature reads the relative (tip - target) observation")
         self._unshrink = 1.0 / shrinkage(env.delta, env.ridge)
         self._d_f = env.d_f
+        self.jacobian_inputs = bool(jacobian_inputs)
         base = env.observation_space
+        kept = slice(None) if self.jacobian_inputs else slice(0, self._dim)
         self.observation_space = spaces.Box(
-            np.concatenate([base.low, np.full(ACT_DIM, -ACTION_LIMIT, np.float32)]),
-            np.concatenate([base.high, np.full(ACT_DIM, ACTION_LIMIT, np.float32)]),
+            np.concatenate([base.low[kept], np.full(ACT_DIM, -ACTION_LIMIT, np.float32)]),
+            np.concatenate([base.high[kept], np.full(ACT_DIM, ACTION_LIMIT, np.float32)]),
             dtype=np.float32,
         )
         self.last_resolved_rate = np.zeros(ACT_DIM)
@@ -67,7 +78,8 @@ class ResolvedRateFeature(gym.ObservationWrapper[np.ndarray, np.ndarray, np.ndar
         # The J features start with the tip columns in both layouts of J ("all": the observation's order).
         error = -observation[self._tip].astype(np.float64)  # the observation's tip entries are tip - target
         self.last_resolved_rate = resolved_rate_action(jac[:, : self._tip.stop - self._tip.start], error, self.gain)
-        return np.concatenate([observation, self.last_resolved_rate.astype(np.float32)])
+        kept = observation if self.jacobian_inputs else observation[: self._dim]
+        return np.concatenate([kept, self.last_resolved_rate.astype(np.float32)])
 
 
 class ResidualResolvedRate(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
