@@ -39,6 +39,7 @@ import argparse
 import json
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import gymnasium as gym
@@ -56,7 +57,15 @@ SCHEMES: dict[str, dict] = {
     "snapshot-drift": {"mode": "snapshot", "drift_correction": True},
     "physical-drift": {"mode": "physical", "drift_correction": True},
     "adaptive": {"mode": "physical", "exploration": "adaptive"},
+    # The probing issue's realizable candidates (no rewinding; the paper's six probe periods each):
+    "loop": {"mode": "physical", "probing": "loop"},
+    "multiplexed": {"mode": "physical", "probing": "multiplexed"},
+    "physical-large": {"mode": "physical", "delta": 0.2},
+    "loop-large": {"mode": "physical", "probing": "loop", "delta": 0.2},
+    "multiplexed-large": {"mode": "physical", "probing": "multiplexed", "delta": 0.2},
 }
+#: The schemes of a run without ``--schemes`` (the Jacobian-and-learners issue's committed result).
+DEFAULT_SCHEMES = ("physical", "snapshot", "snapshot-drift", "physical-drift", "adaptive")
 ORACLE = "snapshot-drift"
 BLOCKS = {
     "tip position": OBS_LAYOUT.slice("tip"),
@@ -73,6 +82,18 @@ TINY = 1e-9
 
 
 # ---------------------------------------------------------------- Jacobians at one state
+@contextmanager
+def sensor_off(base):
+    """The references (decision-level and oracle J) read the true tip: the tip sensor's noise off meanwhile
+    (at 0 the env draws no noise, so the noise stream the schemes see is not advanced)."""
+    noise = base.tip_noise_mm
+    base.tip_noise_mm = 0.0
+    try:
+        yield
+    finally:
+        base.tip_noise_mm = noise
+
+
 def least_squares_j(prober: JacobianExploration, d_obs: np.ndarray) -> np.ndarray:
     """The unshrunk J of a probing (actions x features): ``dA^T J = dO``."""
     return np.linalg.solve(prober.d_actions.T, d_obs)
@@ -144,22 +165,29 @@ def block_scores(j: np.ndarray | None, ref: np.ndarray | None, oracle: np.ndarra
     return out
 
 
-def measure_state(env: gym.Env, probers: dict[str, JacobianExploration], action: np.ndarray) -> dict[str, dict]:
-    """Every non-adaptive scheme's block scores at the current state (which is restored afterwards)."""
+def measure_state(
+    env: gym.Env, probers: dict[str, JacobianExploration], action: np.ndarray, schemes: list[str]
+) -> dict[str, dict]:
+    """The block scores of every scheme of ``schemes`` but ``adaptive`` at the current state (which is restored
+    afterwards); ``probers`` holds them and the oracle's."""
     base = env.unwrapped
     snap = base.save_state()
-    oracle_here = probe_j(probers[ORACLE])
-    base.restore_state(snap)
-    ref_here = decision_j(base, action)
+    with sensor_off(base):
+        oracle_here = probe_j(probers[ORACLE])
+        base.restore_state(snap)
+        ref_here = decision_j(base, action)
     out = {}
     for name, prober in probers.items():
+        if name == ORACLE and ORACLE not in schemes:
+            continue
         base.restore_state(snap)
         j = probe_j(prober)
         if prober.mode == "physical":  # the state the probes left: where the decision's action acts
             after = base.save_state()
-            oracle, ref = probe_j(probers[ORACLE]), None
-            base.restore_state(after)
-            ref = decision_j(base, action)
+            with sensor_off(base):
+                oracle = probe_j(probers[ORACLE])
+                base.restore_state(after)
+                ref = decision_j(base, action)
         else:
             oracle, ref = oracle_here, ref_here
         out[name] = block_scores(j, ref, oracle)
@@ -212,16 +240,19 @@ def drive(env: gym.Env, driver: Driver, n_states: int, every: int, seed: int, sa
             driver.reset()
 
 
-def sample_states(env_id: str, driver_kind: str, n_states: int, every: int, seed: int) -> dict:
+def sample_states(
+    env_id: str, driver_kind: str, n_states: int, every: int, seed: int, schemes: list[str], noise: float = 0.0
+) -> dict:
     """Drive episodes, measure the shared-state schemes every ``every`` decisions, until ``n_states``."""
-    env = gym.make(env_id, target_list="B")
+    env = gym.make(env_id, target_list="B", tip_noise_mm=noise)
     driver = Driver(driver_kind, env, env_id)
-    probers = {name: JacobianExploration(env, ridge=0.0, **kw) for name, kw in SCHEMES.items() if name != "adaptive"}
-    scores: dict[str, list] = {name: [] for name in probers}
+    names = [n for n in schemes if n != "adaptive"]
+    probers = {name: JacobianExploration(env, ridge=0.0, **SCHEMES[name]) for name in dict.fromkeys([*names, ORACLE])}
+    scores: dict[str, list] = {name: [] for name in names}
     contact: list[bool] = []
 
     def sample(action: np.ndarray, info: dict) -> None:
-        for name, s in measure_state(env, probers, action).items():
+        for name, s in measure_state(env, probers, action, names).items():
             scores[name].append(s)
         contact.append(bool(env.unwrapped.physics.in_contact))
 
@@ -230,10 +261,10 @@ def sample_states(env_id: str, driver_kind: str, n_states: int, every: int, seed
     return {"label": driver.label, "scores": scores, "in_contact": contact}
 
 
-def sample_adaptive(env_id: str, driver_kind: str, n_states: int, every: int, seed: int) -> dict:
+def sample_adaptive(env_id: str, driver_kind: str, n_states: int, every: int, seed: int, noise: float = 0.0) -> dict:
     """The adaptive scheme in the loop: the driver acts, the wrapper probes or updates J; its J is scored at
     its own states against the decision-level and oracle J there."""
-    env = gym.make(env_id, target_list="B")
+    env = gym.make(env_id, target_list="B", tip_noise_mm=noise)
     wrapped = JacobianExploration(env, ridge=0.0, **SCHEMES["adaptive"])
     driver = Driver(driver_kind, env, env_id)
     oracle_prober = JacobianExploration(env, ridge=0.0, **SCHEMES[ORACLE])
@@ -242,9 +273,10 @@ def sample_adaptive(env_id: str, driver_kind: str, n_states: int, every: int, se
 
     def sample(action: np.ndarray, info: dict) -> None:
         snap = base.save_state()
-        oracle = probe_j(oracle_prober)
-        base.restore_state(snap)
-        ref = decision_j(base, action)
+        with sensor_off(base):
+            oracle = probe_j(oracle_prober)
+            base.restore_state(snap)
+            ref = decision_j(base, action)
         base.restore_state(snap)
         # The unshrunk J the wrapper holds: probed at this decision, or Broyden-updated since the last probing.
         scores.append(block_scores(wrapped._j_ls, ref, oracle))
@@ -256,12 +288,15 @@ def sample_adaptive(env_id: str, driver_kind: str, n_states: int, every: int, se
 
 
 # ---------------------------------------------------------------- closed loop
-def closed_loop_sr(env_id: str, scheme: str, steps: int, seed: int) -> dict:
-    """Resolved-rate control on ``scheme``'s tip J over the first ``steps`` of Table I's sequence."""
+def closed_loop_sr(env_id: str, scheme: str, steps: int, seed: int, noise: float = 0.0) -> dict:
+    """Resolved-rate control on ``scheme``'s tip J over the first ``steps`` of Table I's sequence (the tip
+    sensor's noise on what it observes: its J and its tip - target)."""
     from jedp.evaluate.metrics import summarize
     from jedp.evaluate.rollout import run_sequence
 
-    env = JacobianExploration(gym.make(env_id, target_list="B"), ridge=0.0, features="tip", **SCHEMES[scheme])
+    env = JacobianExploration(
+        gym.make(env_id, target_list="B", tip_noise_mm=noise), ridge=0.0, features="tip", **SCHEMES[scheme]
+    )
     tip = OBS_LAYOUT.slice("tip")
 
     def policy(aug: np.ndarray) -> np.ndarray:
@@ -301,6 +336,9 @@ def report(results: dict, args, wall_s: float) -> str:
         f"wall time {wall_s / 60:.1f} min.",
         f"Command: `python {' '.join(sys.argv)}`",
         "",
+        f"Tip-sensor noise: {args.tip_noise_mm:g} mm SD per axis on every tip position the schemes observe (their "
+        "probes and the closed loop's tip - target); the references (decision-level and oracle J) read the true tip.",
+        "",
         f"{args.states} states per env and driver, one every {args.every} decisions of targetlist B episodes "
         f"(reset seed {args.seed}). Cosine: of each scheme's J block with the decision-level J (the effect of "
         "each action over one whole decision, from counterfactual env copies), median [quartiles] over the states "
@@ -323,10 +361,14 @@ def report(results: dict, args, wall_s: float) -> str:
         ]
         for cell in per_env["drivers"].values():
             share = np.mean(cell["states"]["in_contact"])
+            adaptive = (
+                f"; `adaptive` probed at {cell['adaptive']['probed_share']:.0%} of its sampled decisions"
+                if "adaptive" in cell
+                else ""
+            )
             lines += [
                 f"**States of {cell['states']['label']}** ({len(cell['states']['in_contact'])} states, in contact "
-                f"in {share:.0%}; `adaptive` probed at {cell['adaptive']['probed_share']:.0%} of its sampled "
-                "decisions):",
+                f"in {share:.0%}{adaptive}):",
                 "",
                 "| scheme | "
                 + " | ".join(f"cosine: {b}" for b in BLOCKS)
@@ -335,7 +377,7 @@ def report(results: dict, args, wall_s: float) -> str:
                 + " | n (tip / vel / contact) |",
                 "|---|" + "---:|" * (2 * len(BLOCKS) + 1),
             ]
-            for scheme in SCHEMES:
+            for scheme in loop:
                 rows = scheme_scores(cell, scheme)
                 cos = [quartiles([r[b][0] for r in rows]) for b in BLOCKS]
                 dist = [quartiles([r[b][1] for r in rows]) for b in BLOCKS]
@@ -362,16 +404,18 @@ def figure(results: dict, path: Path) -> None:
     fig, axes = plt.subplots(
         len(drivers), len(envs), figsize=(3.8 * len(envs), 3.3 * len(drivers)), sharey=True, squeeze=False
     )
+    schemes = list(next(iter(results.values()))["closed_loop"])
     for row, driver in enumerate(drivers):
         for col, env_id in enumerate(envs):
             ax = axes[row][col]
             cell = results[env_id]["drivers"][driver]
             data = []
-            for scheme in SCHEMES:
+            for scheme in schemes:
                 v = [r["tip position"][0] for r in scheme_scores(cell, scheme)]
                 data.append([x for x in v if x is not None and np.isfinite(x)] or [np.nan])
             ax.boxplot(data, showfliers=False)
-            ax.set_xticks(range(1, len(SCHEMES) + 1), list(SCHEMES) if row == len(drivers) - 1 else [""] * len(SCHEMES))
+            ticks = schemes if row == len(drivers) - 1 else [""] * len(schemes)
+            ax.set_xticks(range(1, len(schemes) + 1), ticks)
             if row == len(drivers) - 1:
                 ax.tick_params(axis="x", labelrotation=40)
             ax.set_title(f"{env_id.split('/')[1]}, states of {'PPO-RL' if driver == 'ppo' else driver}", fontsize=9)
@@ -402,6 +446,10 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0, help="reset seed of the driven episodes")
     ap.add_argument("--closed-loop-steps", type=int, default=2000)
     ap.add_argument("--eval-seed", type=int, default=1000)
+    ap.add_argument("--schemes", nargs="+", default=list(DEFAULT_SCHEMES), choices=list(SCHEMES))
+    ap.add_argument(
+        "--tip-noise-mm", type=float, default=0.0, help="the tip sensor's noise (SD per axis) the schemes observe"
+    )
     ap.add_argument("--out", default="benchmarks/results/jacobian_quality.md")
     ap.add_argument("--replot", action="store_true", help="redraw the figure from the committed JSON; measure nothing")
     args = ap.parse_args()
@@ -410,16 +458,18 @@ def main() -> None:
         figure(json.loads(out.with_suffix(".json").read_text())["results"], out.with_suffix(".png"))
         return
     t0 = time.time()
+    noise = args.tip_noise_mm
     results: dict = {}
     for env_id in args.envs:
         per: dict = {"drivers": {}, "closed_loop": {}}
         for driver in args.drivers:
-            states = sample_states(env_id, driver, args.states, args.every, args.seed)
-            adaptive = sample_adaptive(env_id, driver, args.states, args.every, args.seed)
-            per["drivers"][driver] = {"states": states, "adaptive": adaptive}
+            cell = {"states": sample_states(env_id, driver, args.states, args.every, args.seed, args.schemes, noise)}
+            if "adaptive" in args.schemes:
+                cell["adaptive"] = sample_adaptive(env_id, driver, args.states, args.every, args.seed, noise)
+            per["drivers"][driver] = cell
             print(f"{env_id}, {driver}: {args.states} states ({time.time() - t0:.0f} s)", flush=True)
-        for scheme in SCHEMES:
-            per["closed_loop"][scheme] = closed_loop_sr(env_id, scheme, args.closed_loop_steps, args.eval_seed)
+        for scheme in args.schemes:
+            per["closed_loop"][scheme] = closed_loop_sr(env_id, scheme, args.closed_loop_steps, args.eval_seed, noise)
             print(f"{env_id}, closed loop on {scheme}: {per['closed_loop'][scheme]}", flush=True)
         results[env_id] = per
     out = Path(args.out)
@@ -427,7 +477,7 @@ def main() -> None:
     figure(results, out.with_suffix(".png"))
     text = report(results, args, time.time() - t0)
     out.write_text(text)
-    record = {"machine": machine_info(), "results": _rounded(results)}
+    record = {"machine": machine_info(), "tip_noise_mm": noise, "results": _rounded(results)}
     out.with_suffix(".json").write_text(json.dumps(record, separators=(",", ":")))
     print(text)
 

@@ -79,3 +79,30 @@ def test_evaluation_passes_the_noise_to_the_env_and_records_it(tmp_path):
     assert res["env_kwargs"]["tip_noise_mm"] == 0.25
     quiet = evaluate_controller("random", env_id=STOMACH, total_steps=40, out=tmp_path / "q.json", progress=False)
     assert "tip_noise_mm" not in quiet["env_kwargs"]  # noise-free records read as before
+
+
+@pytest.mark.parametrize("name", ["jacobian", "jacobian-physical", "model-less"])
+def test_controllers_steer_by_the_sensor_reading(name):
+    """A controller knows the tip only through the sensor: at noise 0 its reading is the true tip (so the
+    committed controller results stand, bit for bit); with noise its actions change, reproducibly per seed."""
+    from jedp.controllers import make_controller
+
+    def actions(noise: float) -> np.ndarray:
+        env = gym.make(STOMACH, tip_noise_mm=noise)
+        obs, _ = env.reset(seed=5, options={"target_index": 2})
+        controller = make_controller(name, env)
+        controller.reset()
+        out = []
+        for _ in range(6):
+            a = controller(obs)
+            out.append(a)
+            obs, *_ = env.step(a)
+        env.close()
+        return np.array(out)
+
+    quiet, noisy = actions(0.0), actions(0.3)
+    assert not np.array_equal(quiet, noisy)
+    np.testing.assert_array_equal(noisy, actions(0.3))
+    env = gym.make(STOMACH)
+    env.reset(seed=0)
+    np.testing.assert_array_equal(env.unwrapped.read_tip_mm(), env.unwrapped.physics.tip_pos_mm)

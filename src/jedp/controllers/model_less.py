@@ -103,11 +103,11 @@ class ModelLessController(_ResolvedRate):
         self.probings += 1
         self._bad_steps = 0
         self._last_dq = None
-        self._tip_mm = self.base.physics.tip_pos_mm.copy()
+        self._tip_mm = self.base.read_tip_mm()
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         cfg = self.config
-        tip = self.base.physics.tip_pos_mm.copy()
+        tip = self.base.read_tip_mm()  # the tip sensor: noisy where the env has tip noise
         if self._last_dq is not None and self.jacobian is not None:
             dx = tip - self._tip_mm
             miss = np.linalg.norm(dx - self.jacobian @ self._last_dq) / max(np.linalg.norm(dx), EPS_MM)
@@ -116,6 +116,7 @@ class ModelLessController(_ResolvedRate):
             if self._bad_steps >= cfg.reprobe_steps:
                 self._reprobe()
                 obs = self.base.observation()  # the probes moved the robot
+                tip = self._tip_mm
         if self.jacobian is None:
             return np.zeros(self.env.action_space.shape, np.float32)
         jac = self.jacobian
@@ -126,5 +127,5 @@ class ModelLessController(_ResolvedRate):
         dq = np.clip(dq, np.maximum((low - cmd) / gains, -ACTION_LIMIT), np.minimum((high - cmd) / gains, ACTION_LIMIT))
         action = dq.astype(np.float32)
         self._last_dq = action.astype(np.float64)  # what the env will apply, to the bit
-        self._tip_mm = self.base.physics.tip_pos_mm.copy()
+        self._tip_mm = tip
         return action

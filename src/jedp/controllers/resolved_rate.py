@@ -52,7 +52,7 @@ class _ResolvedRate(Controller):
         return estimate_jacobian(self.probe.d_actions, d_obs, self.ridge) if ok else None
 
     def step_toward_target(self, jac: np.ndarray) -> np.ndarray:
-        err = self.base.target_mm - self.base.physics.tip_pos_mm
+        err = self.base.target_mm - self.base.read_tip_mm()  # the tip sensor's reading (noisy where it is)
         return resolved_rate_action(jac, err, self.gain).astype(np.float32)
 
 

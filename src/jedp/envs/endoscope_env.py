@@ -420,6 +420,17 @@ class EndoscopeEnv(gym.Env):
         """The current observation without stepping."""
         return self._observe()
 
+    def read_tip_mm(self) -> np.ndarray:
+        """The tip sensor's reading now (mm, float64): the true tip plus a fresh draw of its noise, as every
+        observation's tip carries; exactly the true tip at ``tip_noise_mm=0``. What a controller that steers by
+        the tip may know (never ``physics.tip_pos_mm`` itself, which no sensor gives)."""
+        tip = self.physics.tip_pos_mm.copy()
+        if self.tip_noise_mm > 0:
+            if self._noise_rng is None:
+                self._seed_noise(None)
+            tip += self._noise_rng.normal(0.0, self.tip_noise_mm, 3)
+        return tip
+
     # ------------------------------------------------------------ helpers
     def _check_action(self, action, clip: bool) -> np.ndarray:
         """Validate an action (shape, finiteness) and optionally clip it to the box; action units."""

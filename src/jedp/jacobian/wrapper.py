@@ -63,6 +63,24 @@ the motion uneven and the correction does harm (plain 2.1, corrected 2.8 for two
 and 0.23 for the third, whose robot was free), as it does right after moves, where the robot's decaying
 response to its new command dominates (12 random actions in the free v1: plain 0.80, corrected 1.46).
 
+Realizable probings (``probing``; default ``"sequential"``: the paper's, bit for bit)
+------------------------------------------------------------------------------------
+Physical mode only, the same probing cost as the paper's (six probe periods: five moves and the return), and
+no rewinding: what a real endoscope can do. Both read the probing as one linear model over its six periods,
+``dO_k = du_k^T J + c`` (``du_k`` the command change of period ``k``, ``c`` the ongoing motion per period,
+assumed steady over the probing), solved exactly by least squares (six equations, six unknowns per feature):
+
+- ``"loop"``: the paper's moves; because they return the command to where it started, the drift term is the
+  mean of the six observed changes, and each probe's ``dO`` is its change minus that mean (no reference probe:
+  ``drift_correction``'s extra period is not needed).
+- ``"multiplexed"``: several DOFs move in each period (``MULTIPLEX_DESIGN``: each DOF at ``0`` or its probe
+  offset, signs flipped at the upper limits as above), which halves the estimate's variance under sensor noise
+  (see ``tip_noise_mm``) at the same cost.
+
+``d_actions`` stays the paper's ``delta I`` (with flips): the estimate is the ridge J that probes of that
+matrix would give had they observed the least-squares J (``estimate_jacobian(dA, dA^T J_ls)``, as adaptive
+exploration does), so J keeps the paper's scale. ``last_drift`` holds the fitted ``c``.
+
 Adaptive exploration (``exploration="adaptive"``; default ``"every_step"``: probe at every decision)
 ------------------------------------------------------------------------------------------------
 The paper's future work: probe only when the current J stops predicting the robot. At each decision after
@@ -122,6 +140,18 @@ from jedp.jacobian.estimator import DEFAULT_DELTA, DEFAULT_RIDGE, estimate_jacob
 #: Which observation entries J is estimated over: every entry (the paper) or the tip position only.
 FEATURES = ("all", "tip")
 MODES = ("physical", "snapshot")
+#: How physical probes are scheduled and read (see the module doc): the paper's one-DOF-at-a-time moves read
+#: one by one, the same moves read by least squares with a drift term, or multiplexed moves read the same way.
+PROBINGS = ("sequential", "loop", "multiplexed")
+#: The multiplexed probing's design: row k says which DOFs stand at their probe offset in probe period k (the
+#: sixth period returns every DOF to the policy's command). Of all 0/1 designs of five periods it minimises the
+#: summed variance of the five J columns under i.i.d. noise on the observed changes (2.17 against 4.17 for the
+#: paper's moves with the same drift term, in units of the noise variance per delta^2).
+MULTIPLEX_DESIGN = np.array(
+    [[0, 0, 0, 1, 1], [0, 1, 1, 0, 1], [0, 1, 1, 1, 0], [1, 0, 1, 1, 0], [1, 1, 0, 0, 0]], dtype=np.float64
+)
+#: The loop probing's design: the paper's moves, as offsets (DOF i stays at its offset from period i on).
+LOOP_DESIGN = np.tril(np.ones((ACT_DIM, ACT_DIM)))
 #: When to probe: at every decision (the paper), or only when J stops predicting the tip (see the module doc).
 EXPLORATIONS = ("every_step", "adaptive")
 #: Default miss (mm) of the predicted tip motion at which adaptive exploration probes again (the choice of
@@ -178,6 +208,7 @@ class JacobianExploration(
     | ``features``         | ``"all"``        | J over every observation entry, or ``"tip"`` only         |
     | ``probe_contacts``   | ``"auto"``       | collisions off in probes that start free (the paper), on in contact |
     | ``drift_correction`` | False            | subtract a zero-action reference probe's drift            |
+    | ``probing``          | ``"sequential"`` | physical: the paper's; ``"loop"`` / ``"multiplexed"`` fit a drift term |
     | ``exploration``      | ``"every_step"`` | or ``"adaptive"``: re-probe only when J mispredicts       |
     | ``threshold_mm``     | 0.5              | adaptive: the tip misprediction that triggers a re-probe  |
     | ``broyden_alpha``    | 0.5              | adaptive: the Broyden update's step between probings      |
@@ -208,6 +239,7 @@ class JacobianExploration(
         exploration: str = "every_step",
         threshold_mm: float = DEFAULT_THRESHOLD_MM,
         broyden_alpha: float = DEFAULT_BROYDEN_ALPHA,
+        probing: str = "sequential",
     ) -> None:
         gym.Wrapper.__init__(self, env)
         if mode not in MODES:
@@ -226,6 +258,13 @@ class JacobianExploration(
             raise ValueError(f"threshold_mm must be finite and >= 0, got {threshold_mm!r}")
         if not (np.isfinite(broyden_alpha) and 0 < broyden_alpha <= 1):
             raise ValueError(f"broyden_alpha must lie in (0, 1], got {broyden_alpha!r}")
+        if probing not in PROBINGS:
+            raise ValueError(f"probing must be one of {PROBINGS}, got {probing!r}")
+        if probing != "sequential" and (mode != "physical" or drift_correction):
+            raise ValueError(
+                f"probing={probing!r} is a physical probing that fits its own drift term: it takes mode='physical' "
+                f"and drift_correction=False, got mode={mode!r}, drift_correction={drift_correction!r}"
+            )
         base = env.observation_space
         layout = getattr(env.unwrapped, "layout", OBS_LAYOUT)
         if not isinstance(base, spaces.Box) or base.shape != (layout.dim,):
@@ -239,6 +278,7 @@ class JacobianExploration(
         self.exploration = exploration
         self.threshold_mm = float(threshold_mm)
         self.broyden_alpha = float(broyden_alpha)
+        self.probing = probing
         # Recorded after validation, with the values the wrapper uses, so that the spec rebuilds it exactly.
         gym.utils.RecordConstructorArgs.__init__(
             self,
@@ -251,6 +291,7 @@ class JacobianExploration(
             exploration=exploration,
             threshold_mm=self.threshold_mm,
             broyden_alpha=self.broyden_alpha,
+            probing=probing,
         )
         self._feat = feature_slice(features, layout)
         # The tip rows within the J features (the adaptive prediction's rows).
@@ -278,6 +319,7 @@ class JacobianExploration(
     exploration = "every_step"
     threshold_mm = DEFAULT_THRESHOLD_MM
     broyden_alpha = DEFAULT_BROYDEN_ALPHA
+    probing = "sequential"
     last_miss_mm = float("nan")
     decisions = 0
     probings = 0
@@ -417,6 +459,8 @@ class JacobianExploration(
                 if not ok:
                     break
             return d_obs, obs, ok
+        if self.probing != "sequential":
+            return self._probe_fitted(obs, probes, contacts)
         # The whole sequence at once (one rollout where it can; it stops at the first unstable probe): the
         # reference probe if drift-corrected, the probes, and the return move, which subtracts exactly what
         # was applied (every probe stayed in range), so the command is the policy's again, to rounding.
@@ -442,6 +486,27 @@ class JacobianExploration(
             prev = o
         after, ok = next(results)
         return d_obs, after, ok
+
+    def _probe_fitted(self, obs: np.ndarray, probes: np.ndarray, contacts: bool) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The ``loop`` / ``multiplexed`` probings: the design's periods on the robot, then the return, read by
+        least squares with a drift term (module doc); dO as ``delta I`` probes would see the fitted J."""
+        design = LOOP_DESIGN if self.probing == "loop" else MULTIPLEX_DESIGN
+        offsets = design @ probes.T  # period k: every DOF's offset from the policy's command (action units)
+        n = self.d_a
+        moves = np.diff(np.vstack([np.zeros(n), offsets, np.zeros(n)]), axis=0)
+        prev = obs.astype(np.float64)
+        changes = []
+        for o, ok in self.env.unwrapped.probe_sequence(moves, contacts=contacts):
+            if not ok:
+                return np.zeros((n, self.d_f)), prev.astype(np.float32), False
+            o = self._hold_contact(o, prev)
+            changes.append(o[self._feat] - prev[self._feat])
+            prev = o
+        if len(changes) < len(moves):  # the sequence stopped early without saying why: treat as failed
+            return np.zeros((n, self.d_f)), prev.astype(np.float32), False
+        theta = np.linalg.solve(np.hstack([moves, np.ones((len(moves), 1))]), np.array(changes))
+        self.last_drift = theta[n]
+        return probes.T @ theta[:n], prev.astype(np.float32), True
 
     def _hold_contact(self, o: np.ndarray, ref: np.ndarray) -> np.ndarray:
         o = o.astype(np.float64)
