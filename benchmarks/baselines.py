@@ -6,7 +6,7 @@ Rows, each evaluated on the study's 10,000-step targetlist_B sequence (the budge
   so one evaluation per condition and sequence, on ``--controller-seeds`` of the learners' sequences (default
   1: seed 0's), through the study's own controller stages (as ``jedp reproduce --methods ... CONTROLLER``);
 * the learners (PPO-RL, JEDP-RL, ``recurrent-ppo``, ``framestack-ppo``, ``jedp-adaptive``, ``jedp-oracle``,
-  ``jedp-rr``, ``jedp-residual``) with ``--seeds``
+  ``jedp-rr``, ``jedp-residual``, ``jedp-loop``) with ``--seeds``
   training seeds each (95 % intervals over seeds with the per-seed values: ``jedp.report.stats.cell``);
 * the other JEDP ablations with one seed: the registered ``jedp-drift``, ``ppo-absolute``, ``jedp-absolute``,
   and JEDP-RL with plain snapshot probes and with the tip rows of J only (``jedp train --jacobian-mode
@@ -71,6 +71,7 @@ LEARNERS = (
     "jedp-oracle",
     "jedp-rr",
     "jedp-residual",
+    "jedp-loop",
 )
 """Trained with ``--seeds`` seeds."""
 ABLATION_METHODS = ("jedp-drift", "ppo-absolute", "jedp-absolute")

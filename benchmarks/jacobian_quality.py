@@ -63,6 +63,8 @@ SCHEMES: dict[str, dict] = {
     "physical-large": {"mode": "physical", "delta": 0.2},
     "loop-large": {"mode": "physical", "probing": "loop", "delta": 0.2},
     "multiplexed-large": {"mode": "physical", "probing": "multiplexed", "delta": 0.2},
+    "loop-xl": {"mode": "physical", "probing": "loop", "delta": 0.3},
+    "multiplexed-xl": {"mode": "physical", "probing": "multiplexed", "delta": 0.3},
 }
 #: The schemes of a run without ``--schemes`` (the Jacobian-and-learners issue's committed result).
 DEFAULT_SCHEMES = ("physical", "snapshot", "snapshot-drift", "physical-drift", "adaptive")

@@ -26,6 +26,7 @@ ABLATIONS = (
     "jedp-oracle",
     "jedp-rr",
     "jedp-residual",
+    "jedp-loop",
     "ppo-noise",
     "ppo-absolute",
     "jedp-absolute",
@@ -343,6 +344,7 @@ def test_method_envs_match_their_observation_dim(name, features):
         "jedp-drift": augmented_dim(features),
         "jedp-adaptive": augmented_dim(features),
         "jedp-oracle": augmented_dim(features),
+        "jedp-loop": augmented_dim(features),
         "jedp-rr": OBS_LAYOUT.dim + 5,
         "jedp-residual": OBS_LAYOUT.dim + 5,
         "ppo-noise": augmented_dim("all"),
@@ -361,6 +363,8 @@ def test_method_envs_match_their_observation_dim(name, features):
             assert jac.exploration == "adaptive" and jac.threshold_mm == DEFAULT_THRESHOLD_MM
         if name == "jedp-oracle":
             assert jac.mode == "snapshot" and jac.drift_correction and jac.exploration == "every_step"
+        if name == "jedp-loop":
+            assert (jac.mode, jac.probing, jac.delta, jac.drift_correction) == ("physical", "loop", 0.3, False)
         if name.endswith("absolute"):
             assert env.unwrapped.observation_mode == "absolute"
             assert env.spec.kwargs["observation"] == "absolute"  # what rebuilds it

@@ -52,7 +52,9 @@ def test_model_less_is_registered_and_checks_its_settings(env):
         make_controller("model-less", env, alpha=0.0)
 
 
-@pytest.mark.parametrize("name", ["fixed-jacobian", "model-less", "jacobian", "jacobian-physical"])
+@pytest.mark.parametrize(
+    "name", ["fixed-jacobian", "model-less", "jacobian", "jacobian-physical", "jacobian-multiplexed", "jacobian-loop"]
+)
 def test_each_controller_reaches_the_stomach_v0_targets(env, name):
     policy = make_controller(name, env)
     successes = sum(run_episode(env, policy, target_index=i, seed=1000)[0].success for i in range(10))

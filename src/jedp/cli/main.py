@@ -204,6 +204,8 @@ def cmd_train(args) -> int:
                 "mode": args.jacobian_mode,
                 "features": args.features,
                 **({"threshold_mm": args.threshold_mm} if args.threshold_mm is not None else {}),
+                # Only when not the paper's, so a run's config reads as before the option existed.
+                **({"probing": args.probing} if args.probing != "sequential" else {}),
             },
             finetune_from=args.finetune,
             vec_env=args.vec_env,
@@ -362,7 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
     from jedp.anatomies import ANATOMIES
     from jedp.controllers import CONTROLLERS
     from jedp.jacobian.estimator import DEFAULT_DELTA, DEFAULT_RIDGE
-    from jedp.jacobian.wrapper import DEFAULT_THRESHOLD_MM
+    from jedp.jacobian.wrapper import DEFAULT_THRESHOLD_MM, PROBINGS
     from jedp.methods import METHODS
 
     fmt = _DefaultsFormatter
@@ -462,6 +464,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["all", "tip"],
         default="all",
         help="J over every observation entry (15, or 18 for jedp-absolute) or the tip position only",
+    )
+    tr.add_argument(
+        "--probing",
+        choices=list(PROBINGS),
+        default="sequential",
+        help="physical probes: the paper's sequential ones, or a realizable probing read with a drift term "
+        "(loop: the paper's moves; multiplexed: several DOFs per period); see jedp.jacobian.wrapper",
     )
     _number(
         tr,

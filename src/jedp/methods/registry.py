@@ -1,7 +1,8 @@
 """The method registry: the paper's PPO-RL and JEDP-RL, the FrameStack-PPO and Recurrent-PPO baselines, and the
 JEDP ablations (drift-corrected J, adaptive exploration, the oracle J, the paper-literal absolute observation),
-the learners that use J as the resolved-rate controllers do (a feature, a residual policy), and the noise-input
-control (JEDP-RL's input width without its information)."""
+the learners that use J as the resolved-rate controllers do (a feature, a residual policy), JEDP-RL on a realizable
+probing that is informative in contact (``jedp-loop``), and the noise-input control (JEDP-RL's input width without
+its information)."""
 
 from __future__ import annotations
 
@@ -320,6 +321,30 @@ register(
         step_cost=JEDP_STEP_COST,
         in_default_study=False,
         fixed_settings=_ORACLE,
+    )
+)
+
+
+# ----------------------------------------------------------------------------- a realizable probing in contact
+#: The probing issue's best realizable probing (benchmarks/results/probing_schemes_noise0.md / _noise014.md):
+#: the paper's moves at 0.3 instead of 0.05, read by least squares with a drift term; tip-J cosine with the
+#: decision-level J 0.87 (noise 0) and 0.72 (0.14 mm tip noise) against the paper's 0.44 and 0.22, at the
+#: paper's six probe periods. The controllers' ``jacobian-loop`` probes the same way.
+_LOOP = (("mode", "physical"), ("probing", "loop"), ("delta", 0.3))
+register(
+    Method(
+        name="jedp-loop",
+        label="JEDP-RL (loop probing)",
+        color="crimson",
+        summary="JEDP-RL on a realizable probing that is informative in contact: the paper's probe moves at 0.3, "
+        "read by least squares with a drift term (probing='loop'); the same probing time as the paper's",
+        wrap=lambda env, settings: _jedp_wrap(_relative(env, "jedp-loop"), {**settings, **dict(_LOOP)}),
+        observation_dim=lambda settings: augmented_dim(settings.get("features", "all")),
+        observation_flags=_jedp_flags("jedp-loop"),
+        settings_keys=("features",),
+        step_cost=JEDP_STEP_COST,
+        in_default_study=False,
+        fixed_settings=_LOOP,
     )
 )
 
