@@ -59,6 +59,7 @@ from jedp.study.grid import (
     evaluation_stage,
     steps_trained,
 )
+from jedp.study.run import for_folder
 from jedp.study.runner import StageRunner
 from jedp.study.stages import EVALUATE, TRAIN, Stage
 
@@ -224,7 +225,9 @@ def plan(args: argparse.Namespace) -> tuple[StudyConfig, list[Group], list[Stage
     train_env, transfer_env = ANATOMY_SETS[args.anatomies]
 
     def config(methods: Sequence[str], seeds: int) -> StudyConfig:
-        return StudyConfig(args.budget, seeds, tuple(methods), train_env, transfer_env, n_envs=args.n_envs)
+        # The study folder's own rollout collection (lockstep for docs/study_v1, made before 'auto').
+        made = StudyConfig(args.budget, seeds, tuple(methods), train_env, transfer_env, n_envs=args.n_envs)
+        return for_folder(made, args.study)
 
     learners = config(args.learners, args.seeds)
     groups: list[Group] = [

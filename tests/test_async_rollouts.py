@@ -7,6 +7,7 @@ import pickle
 
 import numpy as np
 import pytest
+import yaml
 
 from jedp.runs import read_episodes
 from jedp.train import TrainConfig, train
@@ -166,22 +167,79 @@ def test_the_numpy_policy_step_equals_torchs_up_to_float32_rounding(monkeypatch)
     assert _EnvLoop(policy, env.observation_space, env.action_space)._numpy is None
 
 
-def test_a_study_pins_its_rollout_and_older_folders_still_resume():
-    """``jedp reproduce --rollout async`` reaches every training stage; the default leaves settings and stages as
-    they were before the option existed (so a study folder from then resumes)."""
+def test_a_study_pins_its_rollout_and_older_folders_still_resume(tmp_path):
+    """``--rollout async`` reaches every training stage; the default (``auto``) is async for the PPO methods and
+    lockstep for the LSTM one; a folder from before ``auto`` (no rollout in its settings) resumes as the lockstep
+    study it is, and another explicit rollout for it is refused."""
     from jedp.study.config import StudyConfig
     from jedp.study.grid import build_grid
+    from jedp.study.run import for_folder
     from jedp.study.stages import EVALUATE
 
-    default = StudyConfig(budget="smoke")
-    assert "rollout" not in default.settings()
-    assert all("rollout" not in s.params for s in build_grid(default))
     fast = StudyConfig(budget="smoke", rollout="async")
     assert fast.settings()["rollout"] == "async"
     trainings = [s for s in build_grid(fast) if s.kind != EVALUATE]
     assert all(s.params["rollout"] == "async" and s.params["vec_env"] == "subproc" for s in trainings)
     with pytest.raises(ValueError, match="built for PPO"):
         StudyConfig(methods=("ppo", "recurrent-ppo"), rollout="async")
+
+    auto = StudyConfig(budget="smoke", methods=("ppo", "recurrent-ppo"))
+    assert auto.rollout == "auto" and auto.settings()["rollout"] == "auto"
+    by_method = {s.method: s.params["rollout"] for s in build_grid(auto) if s.kind != EVALUATE}
+    assert by_method == {"ppo": "async", "recurrent-ppo": "lockstep"}
+
+    old = tmp_path / "old"  # a folder written before the option: its settings name no rollout
+    old.mkdir()
+    legacy = StudyConfig(budget="smoke", rollout="lockstep").settings()
+    assert "rollout" not in legacy
+    (old / "state.json").write_text(json.dumps({"settings": legacy}))
+    resumed = for_folder(StudyConfig(budget="smoke"), old)
+    assert resumed.rollout == "lockstep"
+    assert all(
+        s.params["rollout"] == "lockstep" and "vec_env" not in s.params
+        for s in build_grid(resumed)
+        if s.kind != EVALUATE
+    )
+    assert StudyConfig.from_settings(legacy).rollout == "lockstep"
+    with pytest.raises(ValueError, match="made with --rollout lockstep"):
+        for_folder(StudyConfig(budget="smoke", rollout="async"), old)
+    assert for_folder(StudyConfig(budget="smoke"), tmp_path / "new").rollout == "auto"
+
+
+def test_a_new_run_records_the_rollout_auto_chose(tmp_path):
+    from jedp.cli.main import build_parser
+    from jedp.runs.config import resolve_rollout
+
+    assert build_parser().parse_args(["train"]).rollout == "auto"  # jedp train's default
+    assert TrainConfig().rollout == "lockstep"  # code and configs from before auto train as they did
+    fast = resolve_rollout(TrainConfig(method="ppo", n_envs=2, rollout="auto"))
+    assert (fast.rollout, fast.vec_env) == ("async", "subproc")
+    assert resolve_rollout(TrainConfig(method="recurrent-ppo", n_envs=2, rollout="auto")).rollout == "lockstep"
+    assert resolve_rollout(TrainConfig(method="ppo", n_envs=1, rollout="auto")).vec_env == "dummy"
+    kept = resolve_rollout(TrainConfig(method="ppo", n_envs=2, rollout="lockstep"))
+    assert (kept.rollout, kept.vec_env) == ("lockstep", "thread")
+    with pytest.raises(ValueError, match="built for PPO"):
+        TrainConfig(method="recurrent-ppo", rollout="async")
+    run = train(
+        TrainConfig(method="ppo", steps=1024, n_envs=2, out=str(tmp_path), seed=0, rollout="auto"), progress_bar=False
+    )
+    recorded = yaml.safe_load((run / "config.yaml").read_text())["train"]
+    assert (recorded["rollout"], recorded["vec_env"]) == ("async", "subproc")
+    assert json.loads((run / "summary.json").read_text())["rollout"] == "async"
+
+
+def test_a_run_from_before_auto_resumes_lockstep(tmp_path):
+    """A run folder whose config names no rollout (written before the option) trained lockstep: it loads so."""
+    from jedp.runs.folder import load_run_config
+
+    run = train(
+        TrainConfig(method="ppo", steps=1024, n_envs=2, out=str(tmp_path), seed=0, rollout="lockstep"),
+        progress_bar=False,
+    )
+    raw = yaml.safe_load((run / "config.yaml").read_text())
+    del raw["train"]["rollout"]
+    (run / "config.yaml").write_text(yaml.safe_dump(raw, sort_keys=False))
+    assert load_run_config(run).rollout == "lockstep"
 
 
 def test_jedp_rl_trains_with_async_rollouts(tmp_path):

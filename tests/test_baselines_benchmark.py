@@ -76,7 +76,7 @@ def test_with_study_seeds_plans_the_study_grid_and_the_baselines_in_one_run():
     args = argparse.Namespace(
         budget="smoke", anatomies="v1", n_envs=2, seeds=3, learners=["ppo", "jedp", "framestack-ppo"],
         ablations=["jedp-drift"], setting_ablations=["jedp-tip"], controllers=["random"], controller_seeds=1,
-        with_study_seeds=0, setting_ablation_seeds=[],
+        with_study_seeds=0, setting_ablation_seeds=[], study="reports/no-such-study",
     )  # fmt: skip
     _, _, alone = baselines.plan(args)
     args.with_study_seeds = 5

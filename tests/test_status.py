@@ -86,11 +86,12 @@ def test_naming_controllers_only_shows_their_rows(tmp_path):
 def test_a_config_comes_back_from_the_settings_a_folder_pins():
     for config in (
         StudyConfig(),
+        StudyConfig(rollout="lockstep"),
         StudyConfig("smoke", 3, ("ppo",), *V0_ENVS, n_envs=4, controllers=("random",), rollout="async"),
     ):
         assert StudyConfig.from_settings(config.settings()) == config
-    # An older folder pinned budget and seeds only: the rest are the defaults.
-    assert StudyConfig.from_settings({"budget": "smoke", "seeds": 2}) == StudyConfig("smoke", 2)
+    # An older folder pinned budget and seeds only: the rest are the defaults, but for the rollout it trained with.
+    assert StudyConfig.from_settings({"budget": "smoke", "seeds": 2}) == StudyConfig("smoke", 2, rollout="lockstep")
 
 
 def test_the_cost_section_adds_up_the_cpu_work_and_its_floor(tmp_path):

@@ -431,11 +431,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument(
         "--rollout",
-        choices=["lockstep", "async"],
-        default="lockstep",
+        choices=["auto", "lockstep", "async"],
+        default="auto",
         help="lockstep: SB3's rollouts (the policy acts on all envs, then all step); async: each env runs its own "
         "policy-and-step loop in a thread (with --vec-env subproc: in its worker process, on a copy of the "
-        "policy), observation statistics frozen within a rollout (PPO methods only)",
+        "policy), observation statistics frozen within a rollout (PPO methods only); auto (default): async in "
+        "worker processes where the method and --n-envs allow, else lockstep (the run's config.yaml records which)",
     )
     tr.add_argument("--out", default="runs", help="parent folder of the run folder")
     tr.add_argument("--hyperparams", default=None, help="rl-zoo3-style YAML (default: jedp/data/ppo.yml)")
@@ -527,9 +528,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     rp.add_argument(
         "--rollout",
-        choices=["lockstep", "async"],
-        default="lockstep",
-        help="rollout collection of every training (see jedp train --rollout; the default keeps SB3's lockstep)",
+        choices=["auto", "lockstep", "async"],
+        default="auto",
+        help="rollout collection of every training (see jedp train --rollout); auto (default): async in worker "
+        "processes for every method that supports it; an existing --out folder keeps the rollout it was made with",
     )
     rp.add_argument(
         "--methods",

@@ -2,15 +2,42 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass, field
 from typing import Any
 
 from jedp.jacobian.estimator import DEFAULT_DELTA, DEFAULT_RIDGE
-from jedp.methods import method_names
+from jedp.methods import get_method, method_names
 
 VEC_ENVS = ("auto", "thread", "subproc", "dummy")
-ROLLOUTS = ("lockstep", "async")
+ROLLOUTS = ("auto", "lockstep", "async")
+#: What a run folder written before ``rollout="auto"`` existed trained with (its config has no ``rollout``).
+LEGACY_ROLLOUT = "lockstep"
+
+
+def supports_async(method: str) -> bool:
+    """Asynchronous rollouts are built for SB3's PPO (Gaussian policy, no gSDE): every method but the LSTM one."""
+    return get_method(method).algorithm == "stable_baselines3.PPO"
+
+
+def resolve_rollout(cfg: TrainConfig) -> TrainConfig:
+    """``cfg`` with ``rollout="auto"`` and ``vec_env="auto"`` made concrete, as a new run records them.
+
+    ``auto`` rollouts are ``async`` in actor processes (``vec_env="subproc"``) for a PPO method with more than
+    one env, where they reach 0.81 (PPO-RL) and 0.90 (JEDP-RL) of the two-process bound on Stomach-v1 against
+    lockstep threads' 0.54 / 0.72 (``benchmarks/results/train_throughput.md``), and learn as well
+    (``benchmarks/results/rollout_learning_check.md``); ``lockstep`` otherwise (one env, or ``recurrent-ppo``).
+    ``vec_env="auto"`` is then ``subproc`` for async, ``thread`` for lockstep with more than one env.
+    An explicit ``rollout`` or ``vec_env`` is kept.
+    """
+    rollout = cfg.rollout
+    if rollout == "auto":
+        rollout = "async" if cfg.n_envs > 1 and supports_async(cfg.method) else "lockstep"
+    vec_env = cfg.vec_env
+    if vec_env == "auto":
+        vec_env = "subproc" if rollout == "async" else ("thread" if cfg.n_envs > 1 else "dummy")
+    return dataclasses.replace(cfg, rollout=rollout, vec_env=vec_env)
 
 
 def check_steps(steps: int) -> int:
@@ -63,10 +90,14 @@ class TrainConfig:
     vec_env: str = "auto"
     """``thread`` (envs stepped in parallel threads: MuJoCo releases the GIL), ``subproc`` (SB3's
     SubprocVecEnv, one process per env), ``dummy`` (sequential) or ``auto`` (thread when n_envs > 1)."""
-    rollout: str = "lockstep"
-    """``lockstep`` (SB3's rollouts: the policy acts on all envs, then all step) or ``async`` (each env runs its
+    rollout: str = LEGACY_ROLLOUT
+    """``lockstep`` (SB3's rollouts: the policy acts on all envs, then all step), ``async`` (each env runs its
     own policy-and-step loop, in a thread, or with ``vec_env="subproc"`` in its worker process on a copy of the
-    policy; observation statistics frozen within a rollout; PPO methods only: ``jedp.train.async_rollouts``)."""
+    policy; observation statistics frozen within a rollout; PPO methods only: ``jedp.train.async_rollouts``)
+    or ``auto`` (async in actor processes where the method and env count allow, else lockstep;
+    :func:`resolve_rollout`, which a new run's ``config.yaml`` records). ``auto`` is the default of ``jedp
+    train`` and of a study (``StudyConfig.rollout``); this field's default stays ``lockstep``, so a
+    ``TrainConfig`` built in code, or from a stage or config written before ``auto``, trains as it did."""
 
     def __post_init__(self) -> None:
         if self.method not in method_names():
@@ -80,3 +111,7 @@ class TrainConfig:
             raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
         if self.rollout not in ROLLOUTS:
             raise ValueError(f"rollout must be one of {ROLLOUTS}, got {self.rollout!r}")
+        if self.rollout == "async" and not supports_async(self.method):
+            raise ValueError(
+                f"rollout 'async' is built for PPO; method {self.method!r} uses {get_method(self.method).algorithm}"
+            )

@@ -35,7 +35,7 @@ import numpy as np
 import yaml
 
 from jedp.methods import get_method
-from jedp.runs.config import TrainConfig
+from jedp.runs.config import LEGACY_ROLLOUT, TrainConfig
 
 EPISODE_FIELDS = ("step", "episode", "reward", "length", "success", "path_mm", "probe_path_mm", "distance_mm", "wall_s")
 
@@ -176,10 +176,12 @@ def _run_config_raw(run_dir: str | Path) -> dict[str, Any]:
 
 
 def load_run_config(run_dir: str | Path) -> TrainConfig:
+    """The run's ``TrainConfig``; a config from before ``rollout="auto"`` (no ``rollout``) trained lockstep."""
     raw = _run_config_raw(run_dir)
     names = {f.name for f in dataclasses.fields(TrainConfig)}
+    train = {"rollout": LEGACY_ROLLOUT, **raw["train"]}
     try:
-        return TrainConfig(**{k: v for k, v in raw["train"].items() if k in names})
+        return TrainConfig(**{k: v for k, v in train.items() if k in names})
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{Path(run_dir) / 'config.yaml'}: {exc}") from None
 

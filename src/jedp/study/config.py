@@ -9,7 +9,7 @@ from typing import Any
 from jedp.controllers import CONTROLLERS
 from jedp.methods import METHODS, get_method
 from jedp.methods.registry import default_study_methods
-from jedp.runs.config import ROLLOUTS
+from jedp.runs.config import LEGACY_ROLLOUT, ROLLOUTS
 from jedp.study.budgets import BUDGETS, Budget
 
 TRAIN_ENV = "JEDP/Stomach-v1"
@@ -48,9 +48,11 @@ class StudyConfig:
     """Registered non-learning controllers (``jedp.controllers``) to evaluate beside the methods: each in Table I,
     Table II and the transfer anatomy zero-shot, on every seed's evaluation sequence (no training, no
     fine-tuning), so their rows are paired by seed with the methods' in the statistics."""
-    rollout: str = "lockstep"
-    """Rollout collection of every training (``TrainConfig.rollout``): ``lockstep`` (SB3's) or ``async`` (one
-    policy-and-step loop per env, observation statistics frozen within a rollout; PPO methods only)."""
+    rollout: str = "auto"
+    """Rollout collection of every training (``TrainConfig.rollout``): ``lockstep`` (SB3's), ``async`` (one
+    policy-and-step loop per env in actor processes, observation statistics frozen within a rollout; PPO
+    methods only) or ``auto`` (async for every method that supports it, lockstep for the others). A folder
+    from before ``auto`` (its ``state.json`` without ``rollout``) is a lockstep study and resumes as one."""
 
     def __post_init__(self) -> None:
         if self.budget not in BUDGETS:
@@ -83,6 +85,7 @@ class StudyConfig:
     def from_settings(cls, settings: Mapping[str, Any]) -> StudyConfig:
         """The config whose ``settings()`` these are (a key an older folder did not write takes the default)."""
         names = {f.name for f in fields(cls)}
+        settings = {"rollout": LEGACY_ROLLOUT, **settings}
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in settings.items() if k in names})
 
     def settings(self) -> dict[str, Any]:
@@ -94,7 +97,7 @@ class StudyConfig:
             "train_env": self.train_env,
             "transfer_env": self.transfer_env,
             "n_envs": self.n_envs,
-            # Only when not the default (none, lockstep), so that folders from before the option resume.
+            # Only when not the old default (none, lockstep), so that folders from before the option resume.
             **({"controllers": list(self.controllers)} if self.controllers else {}),
-            **({"rollout": self.rollout} if self.rollout != "lockstep" else {}),
+            **({"rollout": self.rollout} if self.rollout != LEGACY_ROLLOUT else {}),
         }

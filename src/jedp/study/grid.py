@@ -6,6 +6,7 @@ import math
 
 from jedp.controllers import CONTROLLERS
 from jedp.methods import get_method
+from jedp.runs.config import supports_async
 from jedp.study.conditions import TABLE1, TABLE2
 from jedp.study.config import StudyConfig
 from jedp.study.stages import EVALUATE, FINETUNE, TRAIN, Stage
@@ -113,6 +114,16 @@ def zero_shot_key(name: str, seed: int) -> str:
     return f"vessel_zeroshot_{name}_s{seed}"
 
 
+def rollout_params(config: StudyConfig, method: str) -> dict[str, str]:
+    """How ``method``'s trainings and fine-tunings collect rollouts: always explicit, since ``TrainConfig``'s
+    default (``auto``) is not what a lockstep study (every folder from before ``auto``) trained with. Async
+    ones run in actor processes: the threaded loops' results bit for bit, without a shared GIL (faster)."""
+    rollout = config.rollout
+    if rollout == "auto":
+        rollout = "async" if config.n_envs > 1 and supports_async(method) else "lockstep"
+    return {"rollout": "async", "vec_env": "subproc"} if rollout == "async" else {"rollout": "lockstep"}
+
+
 def build_grid(config: StudyConfig) -> list[Stage]:
     """Every stage of the study, each after the stages it depends on.
 
@@ -127,12 +138,14 @@ def build_grid(config: StudyConfig) -> list[Stage]:
     stages: list[Stage] = []
     for seed in range(config.seeds):
         common = {"n_envs": config.n_envs, "checkpoint_every": b.checkpoint_every, "seed": seed}
-        if config.rollout != "lockstep":  # absent by default: the stages of older folders stay as they were
-            common["rollout"] = config.rollout
-            # Actor processes: the threaded loops' results bit for bit, without a shared GIL (faster).
-            common["vec_env"] = "subproc"
         for m in config.methods:
-            params = {**common, "method": m, "env_id": config.train_env, "steps": b.train_steps}
+            params = {
+                **common,
+                **rollout_params(config, m),
+                "method": m,
+                "env_id": config.train_env,
+                "steps": b.train_steps,
+            }
             cost = get_method(m).step_cost
             stages.append(Stage(TRAIN, train_key(m, seed), params, steps=trained, method=m, seed=seed, step_cost=cost))
         for m in config.methods:
@@ -144,6 +157,7 @@ def build_grid(config: StudyConfig) -> list[Stage]:
             stages.append(evaluation_stage(zero_shot_key(m, seed), run, config.transfer_env, ZERO_SHOT, **ev))
             params = {
                 **common,
+                **rollout_params(config, m),
                 "method": m,
                 "env_id": config.transfer_env,
                 "steps": b.finetune_steps,

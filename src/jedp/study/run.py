@@ -18,10 +18,11 @@ import platform
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
+from jedp.runs.config import LEGACY_ROLLOUT
 from jedp.runs.machine import machine_info
 from jedp.study.conditions import TABLE1, TABLE2
 from jedp.study.config import StudyConfig
@@ -30,7 +31,24 @@ from jedp.study.grid import build_grid
 from jedp.study.progress import Progress
 from jedp.study.results import collect_results
 from jedp.study.runner import StageRunner
-from jedp.study.state import Study
+from jedp.study.state import Study, read_state_file
+
+
+def for_folder(config: StudyConfig, out: str | Path) -> StudyConfig:
+    """``config`` as the study folder ``out`` runs it, so one folder never mixes rollout collections:
+    ``rollout="auto"`` takes the rollout the folder was made with (``lockstep`` for one from before ``auto``,
+    whose ``state.json`` names none); another explicit rollout than the folder's is refused. A new folder keeps
+    ``config`` as it is."""
+    path = Path(out) / "state.json"
+    prev = read_state_file(path).get("settings") if path.exists() else None
+    if not prev:
+        return config
+    made_with = prev.get("rollout", LEGACY_ROLLOUT)
+    if config.rollout == "auto":
+        return replace(config, rollout=made_with)
+    if config.rollout != made_with:
+        raise ValueError(f"{out} holds a study made with --rollout {made_with}; use another --out for {config.rollout}")
+    return config
 
 
 @contextmanager
@@ -42,6 +60,7 @@ def study_session(
     The session ends with the ``with`` block: its wall time in ``state.json`` includes what the caller does
     with the results (writing the report), while ``info["wall_s_total"]`` counts up to the last stage.
     """
+    config = for_folder(config, out)
     with Study(Path(out), config.settings()) as study:  # holds the folder's lock: one writer at a time
         stages = build_grid(config)
         study.record_stages([s.key for s in stages])

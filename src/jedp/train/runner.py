@@ -20,7 +20,7 @@ import gymnasium as gym
 
 from jedp.methods import get_method
 from jedp.runs import folder
-from jedp.runs.config import TrainConfig, check_steps
+from jedp.runs.config import TrainConfig, check_steps, resolve_rollout
 from jedp.runs.lock import FolderLock
 
 __all__ = [
@@ -254,6 +254,7 @@ def train(
     _configure_torch()
     if resume is not None:
         run_dir, cfg, complete = _open_resume(resume, total_steps)
+        cfg = resolve_rollout(cfg)  # a recorded rollout stays; only an 'auto' (none is written) would change
         if complete:
             print(f"run {run_dir} is already complete ({cfg.steps} steps)")
             return run_dir
@@ -261,7 +262,7 @@ def train(
     else:
         validate_new_run(cfg)
         hp = method_hyperparams(cfg)
-        cfg = fit_to_rollout(cfg, hp)
+        cfg = resolve_rollout(fit_to_rollout(cfg, hp))
         # The run config records the settings the method really uses (jedp-oracle's mode is its own).
         cfg = dataclasses.replace(cfg, jacobian=get_method(cfg.method).resolve_settings(cfg.jacobian))
         run_dir = folder.create_run_dir(cfg, hp, argv)
