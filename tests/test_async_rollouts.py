@@ -168,12 +168,13 @@ def test_the_numpy_policy_step_equals_torchs_up_to_float32_rounding(monkeypatch)
 
 
 def test_a_study_pins_its_rollout_and_older_folders_still_resume(tmp_path):
-    """``--rollout async`` reaches every training stage; the default (``auto``) is async for the PPO methods and
-    lockstep for the LSTM one; a folder from before ``auto`` (no rollout in its settings) resumes as the lockstep
-    study it is, and another explicit rollout for it is refused."""
+    """``--rollout async`` reaches every training stage; ``auto`` is async for the PPO methods and lockstep for the
+    LSTM one; a folder from before ``auto`` (no rollout in its settings) resumes as the lockstep study it is, a
+    folder keeps the rollout it was made with, and another explicit rollout for it is refused."""
+    from jedp.runs.config import DEFAULT_ROLLOUT
     from jedp.study.config import StudyConfig
     from jedp.study.grid import build_grid
-    from jedp.study.run import for_folder
+    from jedp.study.run import for_folder, study_rollout
     from jedp.study.stages import EVALUATE
 
     fast = StudyConfig(budget="smoke", rollout="async")
@@ -183,8 +184,8 @@ def test_a_study_pins_its_rollout_and_older_folders_still_resume(tmp_path):
     with pytest.raises(ValueError, match="built for PPO"):
         StudyConfig(methods=("ppo", "recurrent-ppo"), rollout="async")
 
-    auto = StudyConfig(budget="smoke", methods=("ppo", "recurrent-ppo"))
-    assert auto.rollout == "auto" and auto.settings()["rollout"] == "auto"
+    auto = StudyConfig(budget="smoke", methods=("ppo", "recurrent-ppo"), rollout="auto")
+    assert auto.settings()["rollout"] == "auto"
     by_method = {s.method: s.params["rollout"] for s in build_grid(auto) if s.kind != EVALUATE}
     assert by_method == {"ppo": "async", "recurrent-ppo": "lockstep"}
 
@@ -193,8 +194,8 @@ def test_a_study_pins_its_rollout_and_older_folders_still_resume(tmp_path):
     legacy = StudyConfig(budget="smoke", rollout="lockstep").settings()
     assert "rollout" not in legacy
     (old / "state.json").write_text(json.dumps({"settings": legacy}))
-    resumed = for_folder(StudyConfig(budget="smoke"), old)
-    assert resumed.rollout == "lockstep"
+    assert study_rollout(None, old) == "lockstep"
+    resumed = StudyConfig(budget="smoke", rollout=study_rollout(None, old))
     assert all(
         s.params["rollout"] == "lockstep" and "vec_env" not in s.params
         for s in build_grid(resumed)
@@ -202,15 +203,20 @@ def test_a_study_pins_its_rollout_and_older_folders_still_resume(tmp_path):
     )
     assert StudyConfig.from_settings(legacy).rollout == "lockstep"
     with pytest.raises(ValueError, match="made with --rollout lockstep"):
-        for_folder(StudyConfig(budget="smoke", rollout="async"), old)
-    assert for_folder(StudyConfig(budget="smoke"), tmp_path / "new").rollout == "auto"
+        study_rollout("async", old)
+    made_auto = tmp_path / "auto"
+    made_auto.mkdir()
+    (made_auto / "state.json").write_text(json.dumps({"settings": auto.settings()}))
+    assert study_rollout(None, made_auto) == "auto"  # a folder keeps its own
+    assert for_folder(StudyConfig(budget="smoke"), made_auto).rollout == "auto"
+    assert study_rollout(None, tmp_path / "new") == DEFAULT_ROLLOUT == StudyConfig().rollout
 
 
 def test_a_new_run_records_the_rollout_auto_chose(tmp_path):
     from jedp.cli.main import build_parser
-    from jedp.runs.config import resolve_rollout
+    from jedp.runs.config import DEFAULT_ROLLOUT, resolve_rollout
 
-    assert build_parser().parse_args(["train"]).rollout == "auto"  # jedp train's default
+    assert build_parser().parse_args(["train"]).rollout == DEFAULT_ROLLOUT  # jedp train's default
     assert TrainConfig().rollout == "lockstep"  # code and configs from before auto train as they did
     fast = resolve_rollout(TrainConfig(method="ppo", n_envs=2, rollout="auto"))
     assert (fast.rollout, fast.vec_env) == ("async", "subproc")

@@ -86,7 +86,7 @@ def test_naming_controllers_only_shows_their_rows(tmp_path):
 def test_a_config_comes_back_from_the_settings_a_folder_pins():
     for config in (
         StudyConfig(),
-        StudyConfig(rollout="lockstep"),
+        StudyConfig(rollout="auto"),
         StudyConfig("smoke", 3, ("ppo",), *V0_ENVS, n_envs=4, controllers=("random",), rollout="async"),
     ):
         assert StudyConfig.from_settings(config.settings()) == config

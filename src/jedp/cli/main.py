@@ -291,6 +291,8 @@ def cmd_reproduce(args) -> int:
     methods = tuple(n for n in names if n not in CONTROLLERS)
     if not methods:
         raise ValueError(f"--methods needs at least one method to train besides the controllers {list(names)}")
+    from jedp.study.run import study_rollout
+
     config = StudyConfig(
         budget=args.budget,
         seeds=args.seeds,
@@ -299,7 +301,7 @@ def cmd_reproduce(args) -> int:
         train_env=train_env,
         transfer_env=transfer_env,
         n_envs=args.n_envs,
-        rollout=args.rollout,
+        rollout=study_rollout(args.rollout, out),
     )
     # The study trains and evaluates (resumably); the report only reads what it returns. Writing the report
     # inside the session counts its time in the session's wall time, as before.
@@ -366,6 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
     from jedp.jacobian.estimator import DEFAULT_DELTA, DEFAULT_RIDGE
     from jedp.jacobian.wrapper import DEFAULT_THRESHOLD_MM, PROBINGS
     from jedp.methods import METHODS
+    from jedp.runs.config import DEFAULT_ROLLOUT
 
     fmt = _DefaultsFormatter
     p = argparse.ArgumentParser(
@@ -432,11 +435,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument(
         "--rollout",
         choices=["auto", "lockstep", "async"],
-        default="auto",
-        help="lockstep: SB3's rollouts (the policy acts on all envs, then all step); async: each env runs its own "
-        "policy-and-step loop in a thread (with --vec-env subproc: in its worker process, on a copy of the "
-        "policy), observation statistics frozen within a rollout (PPO methods only); auto (default): async in "
-        "worker processes where the method and --n-envs allow, else lockstep (the run's config.yaml records which)",
+        default=DEFAULT_ROLLOUT,
+        help="lockstep (default): SB3's rollouts (the policy acts on all envs, then all step); async: each env runs "
+        "its own policy-and-step loop in a thread (with --vec-env subproc: in its worker process, on a copy of the "
+        "policy), observation statistics frozen within a rollout (PPO methods only); auto: async in worker "
+        "processes where the method and --n-envs allow, else lockstep (the run's config.yaml records which)",
     )
     tr.add_argument("--out", default="runs", help="parent folder of the run folder")
     tr.add_argument("--hyperparams", default=None, help="rl-zoo3-style YAML (default: jedp/data/ppo.yml)")
@@ -529,9 +532,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument(
         "--rollout",
         choices=["auto", "lockstep", "async"],
-        default="auto",
-        help="rollout collection of every training (see jedp train --rollout); auto (default): async in worker "
-        "processes for every method that supports it; an existing --out folder keeps the rollout it was made with",
+        default=None,
+        help="rollout collection of every training (see jedp train --rollout; default: a new folder lockstep, an "
+        "existing --out folder the rollout it was made with); auto: async in worker processes for every method "
+        "that supports it",
     )
     rp.add_argument(
         "--methods",

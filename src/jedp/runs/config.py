@@ -12,8 +12,11 @@ from jedp.methods import get_method, method_names
 
 VEC_ENVS = ("auto", "thread", "subproc", "dummy")
 ROLLOUTS = ("auto", "lockstep", "async")
-#: What a run folder written before ``rollout="auto"`` existed trained with (its config has no ``rollout``).
+#: What a run or study folder written before ``rollout="auto"`` existed trained with (it names no ``rollout``).
 LEGACY_ROLLOUT = "lockstep"
+#: The rollout of ``jedp train`` and of a new study: ``lockstep`` until the learning check of async rollouts
+#: (``benchmarks/results/rollout_learning_check.md``) is powered for +-10 SR points; then ``auto``.
+DEFAULT_ROLLOUT = "lockstep"
 
 
 def supports_async(method: str) -> bool:
@@ -95,9 +98,9 @@ class TrainConfig:
     own policy-and-step loop, in a thread, or with ``vec_env="subproc"`` in its worker process on a copy of the
     policy; observation statistics frozen within a rollout; PPO methods only: ``jedp.train.async_rollouts``)
     or ``auto`` (async in actor processes where the method and env count allow, else lockstep;
-    :func:`resolve_rollout`, which a new run's ``config.yaml`` records). ``auto`` is the default of ``jedp
-    train`` and of a study (``StudyConfig.rollout``); this field's default stays ``lockstep``, so a
-    ``TrainConfig`` built in code, or from a stage or config written before ``auto``, trains as it did."""
+    :func:`resolve_rollout`, which a new run's ``config.yaml`` records). This field's default stays
+    ``lockstep`` whatever ``DEFAULT_ROLLOUT`` (the CLI's and a new study's) becomes, so a ``TrainConfig`` built
+    in code, or from a stage or config written before ``auto``, trains as it did."""
 
     def __post_init__(self) -> None:
         if self.method not in method_names():

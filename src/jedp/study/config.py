@@ -9,7 +9,7 @@ from typing import Any
 from jedp.controllers import CONTROLLERS
 from jedp.methods import METHODS, get_method
 from jedp.methods.registry import default_study_methods
-from jedp.runs.config import LEGACY_ROLLOUT, ROLLOUTS
+from jedp.runs.config import DEFAULT_ROLLOUT, LEGACY_ROLLOUT, ROLLOUTS
 from jedp.study.budgets import BUDGETS, Budget
 
 TRAIN_ENV = "JEDP/Stomach-v1"
@@ -48,11 +48,12 @@ class StudyConfig:
     """Registered non-learning controllers (``jedp.controllers``) to evaluate beside the methods: each in Table I,
     Table II and the transfer anatomy zero-shot, on every seed's evaluation sequence (no training, no
     fine-tuning), so their rows are paired by seed with the methods' in the statistics."""
-    rollout: str = "auto"
+    rollout: str = DEFAULT_ROLLOUT
     """Rollout collection of every training (``TrainConfig.rollout``): ``lockstep`` (SB3's), ``async`` (one
     policy-and-step loop per env in actor processes, observation statistics frozen within a rollout; PPO
     methods only) or ``auto`` (async for every method that supports it, lockstep for the others). A folder
-    from before ``auto`` (its ``state.json`` without ``rollout``) is a lockstep study and resumes as one."""
+    from before ``auto`` (its ``state.json`` without ``rollout``) is a lockstep study and resumes as one
+    (``jedp.study.run.folder_rollout``)."""
 
     def __post_init__(self) -> None:
         if self.budget not in BUDGETS:

@@ -22,7 +22,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-from jedp.runs.config import LEGACY_ROLLOUT
+from jedp.runs.config import DEFAULT_ROLLOUT, LEGACY_ROLLOUT
 from jedp.runs.machine import machine_info
 from jedp.study.conditions import TABLE1, TABLE2
 from jedp.study.config import StudyConfig
@@ -34,21 +34,28 @@ from jedp.study.runner import StageRunner
 from jedp.study.state import Study, read_state_file
 
 
-def for_folder(config: StudyConfig, out: str | Path) -> StudyConfig:
-    """``config`` as the study folder ``out`` runs it, so one folder never mixes rollout collections:
-    ``rollout="auto"`` takes the rollout the folder was made with (``lockstep`` for one from before ``auto``,
-    whose ``state.json`` names none); another explicit rollout than the folder's is refused. A new folder keeps
-    ``config`` as it is."""
+def folder_rollout(out: str | Path) -> str | None:
+    """The rollout the study folder ``out`` was made with (``lockstep`` for one from before the option, whose
+    ``state.json`` names none); None for a new folder."""
     path = Path(out) / "state.json"
     prev = read_state_file(path).get("settings") if path.exists() else None
-    if not prev:
-        return config
-    made_with = prev.get("rollout", LEGACY_ROLLOUT)
-    if config.rollout == "auto":
-        return replace(config, rollout=made_with)
-    if config.rollout != made_with:
-        raise ValueError(f"{out} holds a study made with --rollout {made_with}; use another --out for {config.rollout}")
-    return config
+    return prev.get("rollout", LEGACY_ROLLOUT) if prev else None
+
+
+def study_rollout(requested: str | None, out: str | Path) -> str:
+    """The rollout a study in ``out`` runs with, so that one folder never mixes rollout collections: the
+    requested one (refused when the folder was made with another), else the folder's, else ``DEFAULT_ROLLOUT``."""
+    made_with = folder_rollout(out)
+    if requested is not None and made_with is not None and requested != made_with:
+        raise ValueError(f"{out} holds a study made with --rollout {made_with}; use another --out for {requested}")
+    return requested or made_with or DEFAULT_ROLLOUT
+
+
+def for_folder(config: StudyConfig, out: str | Path) -> StudyConfig:
+    """``config`` with the rollout of the study folder ``out`` where it has one (:func:`study_rollout`, the
+    config's own rollout taken as requested only when it is not the default)."""
+    requested = None if config.rollout == DEFAULT_ROLLOUT else config.rollout
+    return replace(config, rollout=study_rollout(requested, out))
 
 
 @contextmanager
