@@ -219,6 +219,8 @@ class JacobianExploration(
     simulation (the episode then truncates cleanly).
 
     ## Version history
+    - ``probing`` (the probing issue): ``loop`` and ``multiplexed``, realizable probings read with a drift term;
+      the default ``sequential`` is the paper's, bit for bit.
     - v1 (with ``JEDP/Stomach-v1`` and ``JEDP/Vessel-v1``): collision-free probings batched into one
       ``mujoco.rollout`` call (the same numbers), drift correction, adaptive exploration.
     - v0: the paper's sequential physical probes and the snapshot ablation.
