@@ -24,6 +24,11 @@ def supports_async(method: str) -> bool:
     return get_method(method).algorithm == "stable_baselines3.PPO"
 
 
+def auto_rollout(method: str, n_envs: int) -> str:
+    """What ``rollout="auto"`` is for ``method`` with ``n_envs`` envs (see :func:`resolve_rollout`)."""
+    return "async" if n_envs > 1 and supports_async(method) else "lockstep"
+
+
 def resolve_rollout(cfg: TrainConfig) -> TrainConfig:
     """``cfg`` with ``rollout="auto"`` and ``vec_env="auto"`` made concrete, as a new run records them.
 
@@ -34,9 +39,7 @@ def resolve_rollout(cfg: TrainConfig) -> TrainConfig:
     ``vec_env="auto"`` is then ``subproc`` for async, ``thread`` for lockstep with more than one env.
     An explicit ``rollout`` or ``vec_env`` is kept.
     """
-    rollout = cfg.rollout
-    if rollout == "auto":
-        rollout = "async" if cfg.n_envs > 1 and supports_async(cfg.method) else "lockstep"
+    rollout = auto_rollout(cfg.method, cfg.n_envs) if cfg.rollout == "auto" else cfg.rollout
     vec_env = cfg.vec_env
     if vec_env == "auto":
         vec_env = "subproc" if rollout == "async" else ("thread" if cfg.n_envs > 1 else "dummy")

@@ -9,7 +9,7 @@ from typing import Any
 from jedp.controllers import CONTROLLERS
 from jedp.methods import METHODS, get_method
 from jedp.methods.registry import default_study_methods
-from jedp.runs.config import DEFAULT_ROLLOUT, LEGACY_ROLLOUT, ROLLOUTS
+from jedp.runs.config import DEFAULT_ROLLOUT, LEGACY_ROLLOUT, ROLLOUTS, supports_async
 from jedp.study.budgets import BUDGETS, Budget
 
 TRAIN_ENV = "JEDP/Stomach-v1"
@@ -68,7 +68,7 @@ class StudyConfig:
             raise ValueError(f"methods must be distinct and at least one, got {self.methods}")
         for m in self.methods:
             method = get_method(m)  # a one-line error naming the registered methods
-            if self.rollout == "async" and method.algorithm != "stable_baselines3.PPO":
+            if self.rollout == "async" and not supports_async(m):
                 raise ValueError(f"rollout 'async' is built for PPO; method {m!r} uses {method.algorithm}")
         if len(set(self.controllers)) != len(self.controllers):
             raise ValueError(f"controllers must be distinct, got {self.controllers}")

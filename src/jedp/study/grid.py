@@ -6,7 +6,7 @@ import math
 
 from jedp.controllers import CONTROLLERS
 from jedp.methods import get_method
-from jedp.runs.config import supports_async
+from jedp.runs.config import auto_rollout
 from jedp.study.conditions import TABLE1, TABLE2
 from jedp.study.config import StudyConfig
 from jedp.study.stages import EVALUATE, FINETUNE, TRAIN, Stage
@@ -118,9 +118,7 @@ def rollout_params(config: StudyConfig, method: str) -> dict[str, str]:
     """How ``method``'s trainings and fine-tunings collect rollouts: always explicit, since ``TrainConfig``'s
     default (``auto``) is not what a lockstep study (every folder from before ``auto``) trained with. Async
     ones run in actor processes: the threaded loops' results bit for bit, without a shared GIL (faster)."""
-    rollout = config.rollout
-    if rollout == "auto":
-        rollout = "async" if config.n_envs > 1 and supports_async(method) else "lockstep"
+    rollout = auto_rollout(method, config.n_envs) if config.rollout == "auto" else config.rollout
     return {"rollout": "async", "vec_env": "subproc"} if rollout == "async" else {"rollout": "lockstep"}
 
 
