@@ -12,7 +12,7 @@ import numpy as np
 
 from jedp.sim.anatomy import Anatomy
 from jedp.sim.physics import SimConfig
-from jedp.sim.robot import RobotConfig
+from jedp.sim.robot import RobotConfig, random_bend_pulls  # noqa: F401  (re-exported: the anatomies' scripts)
 
 
 @dataclass(frozen=True)
@@ -31,6 +31,11 @@ class AnatomyEntry:
     """Insertion range of the robot in this anatomy."""
     scripted_actuation: Callable[[np.random.Generator], list[np.ndarray]] | None = None
     """Waypoints (C1..C4, M in mm) of one target-generating episode (``jedp targets``)."""
+    scripted_from_start: bool = False
+    """The scripted waypoints are offsets from the episode's start actuation (anatomies whose episodes start
+    inside the organ, ``EndoscopeEnv(start=...)``), not absolute actuations from the un-inserted pose."""
+    target_reach_mm: tuple[float, float] | None = None
+    """If set, a generated target lies within this range of distances (mm) from the episode's start tip."""
     min_target_separation_mm: float = 7.0
     """Least distance between any two generated targets."""
     targets_on_wall_mm: float | None = None
@@ -109,15 +114,3 @@ def knob_factory(anatomy_cls: type[Anatomy], config_cls: type) -> Callable[..., 
 
     make.__name__ = f"make_{anatomy_cls.name}"
     return make
-
-
-def random_bend_pulls(rng: np.random.Generator, low_mm: float, high_mm: float) -> np.ndarray:
-    """Cable pulls (C1..C4, mm) bending in a random direction: the pull split between two neighbouring cables."""
-    pulls = np.zeros(4)
-    ang = rng.uniform(0, 2 * np.pi)
-    mag = rng.uniform(low_mm, high_mm)
-    k = int(ang // (np.pi / 2)) % 4
-    frac = (ang % (np.pi / 2)) / (np.pi / 2)
-    pulls[k] = mag * (1 - frac)
-    pulls[(k + 1) % 4] = mag * frac
-    return pulls

@@ -17,6 +17,7 @@ from jedp.envs.layout import ACT_DIM, ACTION_LIMIT, OBS_LAYOUT, OBSERVATION_LAYO
 from jedp.envs.targets import resolve_target_list, target_patches
 from jedp.sim import EndoscopePhysics, PeriodEnd, RobotConfig, SimConfig
 from jedp.sim.anatomy import Anatomy
+from jedp.sim.start_states import StartState, StartStates, start_states
 
 OBS_DIM = OBS_LAYOUT.dim
 OBS_NAMES = OBS_LAYOUT.names
@@ -98,11 +99,16 @@ class EndoscopeEnv(gym.Env):
     ## Episode
     Starts with a straight robot at zero actuation, its tip ``initial_tip_x_mm`` ahead of the entry guide,
     a target from the selected list (``options={"target_index": i}`` picks one, otherwise
-    ``np_random``), and the anatomy's motion at a random phase drawn from ``np_random``. One step
-    commands the action and advances ``control_period_s`` (0.06 s: the paper's 6 cycles of 10 ms) of
-    simulated time in ``control_period_s / timestep_s`` MuJoCo steps. Unstable physics (a MuJoCo
-    divergence warning or a non-finite state) ends the episode with ``truncated=True`` and
-    ``info["sim_unstable"]=True``; the observation stays finite.
+    ``np_random``), and the anatomy's motion at a random phase drawn from ``np_random``. With ``start`` (the
+    v2 anatomies) it starts instead at one of a small set of stored poses inside the organ, drawn from
+    ``np_random`` (``info["start_index"]``; ``jedp.sim.start_states``), each at its own phase. One step
+    commands the action and advances ``dt = control_period_s`` of simulated time (v0 / v1: 0.06 s; v2: 0.25 s,
+    the paper's 4 Hz) in ``control_period_s / timestep_s`` MuJoCo steps. With ``probes_in_decision`` (v2) the
+    probes a JEDP wrapper ran since the last step are part of that period, so the action holds for the rest
+    and every method's decision lasts ``dt``; without it (v0 / v1) they add to it. ``info["decision_s"]``
+    is the last decision's simulated time, probes included; ``info["episode_time_s"]`` the episode's so far.
+    Unstable physics (a MuJoCo divergence warning or a non-finite state) ends the episode with
+    ``truncated=True`` and ``info["sim_unstable"]=True``; the observation stays finite.
 
     ## Arguments
     | kwarg               | default   | meaning                                                   |
@@ -119,6 +125,8 @@ class EndoscopeEnv(gym.Env):
     | ``probe_period_s``  | 0.02      | duration of one exploratory probe (``probe``)             |
     | ``observation``     | ``"relative"`` | ``"relative"`` (15-D, tip - target) or ``"absolute"`` (18-D: tip, target) |
     | ``tip_noise_mm``    | 0         | tip-sensor noise: Gaussian SD per axis (mm) on every observed tip position |
+    | ``start``           | None      | a ``StartStates``: episodes start at stored poses inside the organ (v2) |
+    | ``probes_in_decision`` | False  | probes lie inside the decision period (v2) instead of adding to it |
     | ``render_mode``     | None      | ``"rgb_array"`` or ``"human"``                            |
     | ``camera``          | ``"frame"`` | ``"frame"`` (frames the anatomy and target), ``"side"`` or ``"top"`` |
 
@@ -132,6 +140,7 @@ class EndoscopeEnv(gym.Env):
     ## Version history
     | id                   | what changed                                                              |
     |----------------------|---------------------------------------------------------------------------|
+    | ``JEDP/Stomach-v2``  | v1's stomach at the paper's 4 Hz (probes inside the decision), starts in the body |
     | ``JEDP/Stomach-v1``  | contact-rich: a J-shaped stomach of sprung wall patches, an oesophageal overtube |
     | ``JEDP/Vessel-v1``   | contact-rich: a bifurcating vessel with pulsatile flow and a 60 degree bend |
     | ``JEDP/*-v0``        | the first anatomies, frozen so that the v0 study's numbers stay reproducible |
@@ -150,6 +159,13 @@ class EndoscopeEnv(gym.Env):
     batch_probes: bool = True
     tip_noise_mm: float = 0.0
     _noise_rng: np.random.Generator | None = None
+    start: StartStates | None = None
+    start_index: int | None = None
+    _start_states: tuple[StartState, ...] | None = None
+    probes_in_decision: bool = False
+    _episode_start_s: float = 0.0
+    _decision_time_s: float = 0.0
+    _decision_s: float = 0.0
 
     def __init__(
         self,
@@ -166,6 +182,8 @@ class EndoscopeEnv(gym.Env):
         probe_period_s: float = 0.02,
         observation: str = "relative",
         tip_noise_mm: float = 0.0,
+        start: StartStates | None = None,
+        probes_in_decision: bool = False,
         success_radius_mm: float = 3.0,
         progress_weight: float = 1.0,
         step_penalty: float = 0.05,
@@ -195,6 +213,12 @@ class EndoscopeEnv(gym.Env):
         if not (isinstance(tip_noise_mm, int | float) and math.isfinite(tip_noise_mm) and tip_noise_mm >= 0):
             raise ValueError(f"tip_noise_mm must be a finite number >= 0 (mm, SD per axis), got {tip_noise_mm!r}")
         self.tip_noise_mm = float(tip_noise_mm)
+        if start is not None and not isinstance(start, StartStates):
+            raise ValueError(f"start must be a jedp.envs.StartStates or None, got {start!r}")
+        if probes_in_decision not in (True, False):
+            raise ValueError(f"probes_in_decision must be True or False, got {probes_in_decision!r}")
+        self.start = start
+        self.probes_in_decision = bool(probes_in_decision)
         robot = robot or RobotConfig()
         overrides = {
             k: float(v)
@@ -203,6 +227,8 @@ class EndoscopeEnv(gym.Env):
         }
         self.robot_cfg = replace(robot, **overrides)
         self.physics = EndoscopePhysics(self.robot_cfg, anatomy, sim)
+        # Frames are rendered once per decision: one frame per dt of simulated time.
+        self.metadata = {**type(self).metadata, "render_fps": max(1, int(round(1.0 / self.dt)))}
         self.observation_mode = observation
         self.layout = OBSERVATION_LAYOUTS[observation]
         self._obs_low, self._obs_high = _OBS_BOUNDS[observation]
@@ -236,8 +262,16 @@ class EndoscopeEnv(gym.Env):
         self.probe_path_mm = 0.0
         self.path_per_decision_mm = 0.0
         self._decision_tip_mm = None
+        self._start_states: tuple[StartState, ...] | None = None
+        self.start_index: int | None = None
 
     # ------------------------------------------------------------ Gymnasium API
+    @property
+    def dt(self) -> float:
+        """Simulated seconds per decision (``SimConfig.control_period_s``). With ``probes_in_decision`` a JEDP
+        decision's probes lie inside it; otherwise they add to it (v0 and v1)."""
+        return float(self.physics.sim_cfg.control_period_s)
+
     @property
     def model(self):
         return self.physics.model
@@ -298,8 +332,17 @@ class EndoscopeEnv(gym.Env):
             idx = int(self.np_random.integers(n))
         self._target = None
         self._select_target(idx)  # before the reset's mj_forward, which places the target site
-        phase = float(self.np_random.uniform(0.0, self.physics.anatomy.motion_period_s))
-        self.physics.reset(time_offset_s=phase)
+        if self.start is None:
+            phase = float(self.np_random.uniform(0.0, self.physics.anatomy.motion_period_s))
+            self.physics.reset(time_offset_s=phase)
+        else:  # a stored start inside the anatomy, at its own wall-motion phase (``jedp.envs.start_states``)
+            if self._start_states is None:
+                self._start_states = start_states(self.physics, self.start)
+            self.start_index = int(self.np_random.integers(len(self._start_states)))
+            self.physics.restore_state(self._start_states[self.start_index].physics)
+            self.physics.tip_path_mm = 0.0
+        self._episode_start_s = self._decision_time_s = float(self.physics.data.time)
+        self._decision_s = 0.0
         self._update_target()  # a target on the wall follows its patch to the reset pose
         self.probe_path_mm = 0.0
         self.path_per_decision_mm = 0.0
@@ -314,7 +357,13 @@ class EndoscopeEnv(gym.Env):
         path_before = phys.tip_path_mm
         prev_d = self._distance
         phys.set_actuation(phys.pulls_mm + delta[:4], phys.insertion_mm + delta[4])
-        stable = phys.step()
+        if self.probes_in_decision:  # the decision's probes took part of its period: the action gets the rest
+            spent = int(round((phys.data.time - self._decision_time_s) / phys.sim_cfg.timestep_s))
+            stable = phys.step(max(1, phys.sim_cfg.substeps - spent))
+        else:
+            stable = phys.step()
+        self._decision_s = float(phys.data.time) - self._decision_time_s
+        self._decision_time_s = float(phys.data.time)
         if not stable:
             info = self._info(success=False, unstable=True, terms={})
             return self._last_obs.copy(), 0.0, False, True, info
@@ -508,8 +557,12 @@ class EndoscopeEnv(gym.Env):
             "branch": self.target_branches[self.target_index],
             "sim_unstable": bool(unstable),
             "sim_time_s": float(p.data.time),
+            "episode_time_s": float(p.data.time) - self._episode_start_s,
+            "decision_s": self._decision_s,
             "reward_terms": terms,
         }
+        if self.start_index is not None:
+            info["start_index"] = self.start_index
         for k, v in terms.items():
             info[f"reward_{k}"] = v
         if unstable:

@@ -10,6 +10,7 @@ switched off, and keeps the final tip position if it lies in a green zone and at
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 
@@ -24,25 +25,57 @@ TARGET_SEED = 20250101
 LIST_SIZE = 10
 
 
-def generate_target_lists(anatomy: str, *, seed: int = TARGET_SEED, max_tries: int = 600, progress: bool = False):
+def generate_target_lists(anatomy: str, *, seed: int = TARGET_SEED, max_tries: int = 1500, progress: bool = False):
     """Generate targetlist_A and targetlist_B for ``anatomy`` by driving the real environment."""
+    found = reachable_targets(anatomy, 2 * LIST_SIZE, seed=seed, max_tries=max_tries, progress=progress)
+    accepted = [t for t, _ in found]
+    zones = get_anatomy(anatomy).make().green_zones
+    if zones[0].branch is not None:
+        # Interleave branches so that A and B each hold 5 upper and 5 lower.
+        by = {z.branch: [t for t in accepted if t.branch == z.branch] for z in zones}
+        accepted = [t for pair in zip(*by.values(), strict=True) for t in pair]
+    return {"A": accepted[:LIST_SIZE], "B": accepted[LIST_SIZE:]}
+
+
+def reachable_targets(
+    anatomy: str,
+    count: int,
+    *,
+    seed: int = TARGET_SEED,
+    max_tries: int = 1500,
+    reach_mm: tuple[float, float] | str | None = "entry",
+    script: Callable[[np.random.Generator], list[np.ndarray]] | None = None,
+    progress: bool = False,
+) -> list[tuple[Target, float]]:
+    """``count`` targets the scripted actuation reaches, each with its distance (mm) from the episode's start tip.
+
+    ``reach_mm``: the accepted range of that distance (``"entry"``: the anatomy's ``target_reach_mm``; None: any).
+    ``script``: the waypoint script (default: the anatomy's ``scripted_actuation``).
+    """
     entry = get_anatomy(anatomy)
-    if entry.scripted_actuation is None:
+    script = script or entry.scripted_actuation
+    if script is None:
         raise ValueError(f"anatomy {anatomy!r} has no scripted actuation to generate targets with")
+    reach = entry.target_reach_mm if reach_mm == "entry" else reach_mm
     on_wall = entry.targets_on_wall_mm
     # Targets on the mucosa are reached with the anatomy moving; fixed targets (v0) with it still.
     env = AnatomyEnv(anatomy, peristalsis_scale=1.0 if on_wall else 0.0, target_list=np.zeros((1, 3)))
     rng = np.random.default_rng(seed)
     gains = env.action_gains_mm
-    accepted: list[Target] = []
+    accepted: list[tuple[Target, float]] = []
     zones = env.physics.anatomy.green_zones
     min_sep = entry.min_target_separation_mm
+    # Branched anatomies: each list holds both branches equally.
+    per_branch = count // len(zones) if zones[0].branch is not None else count
     counts = {z.branch: 0 for z in zones}
     for _ in range(max_tries):
-        if len(accepted) == 2 * LIST_SIZE:
+        if len(accepted) == count:
             break
         env.reset(seed=int(rng.integers(2**31)))
-        waypoints = entry.scripted_actuation(rng)
+        start_tip = env.physics.tip_pos_mm.copy()
+        waypoints = script(rng)
+        if entry.scripted_from_start:  # offsets from the stored start pose the episode began at
+            waypoints = [env.physics.actuation_mm + wp for wp in waypoints]
         for wp in waypoints:
             # Move at the largest allowed action until the waypoint is reached, then let it settle.
             for _ in range(400):
@@ -55,6 +88,9 @@ def generate_target_lists(anatomy: str, *, seed: int = TARGET_SEED, max_tries: i
         tip = env.physics.tip_pos_mm.copy()
         zone = next((z for z in zones if z.contains(tip)), None)
         if zone is None:
+            continue
+        distance = float(np.linalg.norm(tip - start_tip))
+        if reach is not None and not reach[0] <= distance <= reach[1]:
             continue
         patch = None
         if on_wall:
@@ -69,31 +105,24 @@ def generate_target_lists(anatomy: str, *, seed: int = TARGET_SEED, max_tries: i
         branch = env.physics.anatomy.branch_of(tip)
         if zone.branch is not None and branch != zone.branch:
             continue
-        # Balance branches so each list holds both.
-        if zone.branch is not None and counts[zone.branch] >= LIST_SIZE:
+        if zone.branch is not None and counts[zone.branch] >= per_branch:
             continue
-        if any(np.linalg.norm(tip - np.array(t.position_mm)) < min_sep for t in accepted):
+        if any(np.linalg.norm(tip - np.array(t.position_mm)) < min_sep for t, _ in accepted):
             continue
         counts[zone.branch] += 1
-        accepted.append(
-            Target(
-                tuple(round(float(x), 3) for x in tip),
-                branch,
-                tuple(round(float(x), 4) for x in waypoints[-1]),
-                patch,
-            )
+        target = Target(
+            tuple(round(float(x), 3) for x in tip),
+            branch,
+            tuple(round(float(x), 4) for x in waypoints[-1]),
+            patch,
         )
+        accepted.append((target, distance))
         if progress:
             print(f"  target {len(accepted):2d}: {np.round(tip, 1)} {branch or ''}")
     env.close()
-    if len(accepted) < 2 * LIST_SIZE:
+    if len(accepted) < count:
         raise RuntimeError(f"only {len(accepted)} reachable targets found for {anatomy} in {max_tries} tries")
-    if zones[0].branch is not None:
-        # Interleave branches so that A and B each hold 5 upper and 5 lower.
-        by = {b: [t for t in accepted if t.branch == b] for b in counts}
-        mixed = [t for pair in zip(*by.values(), strict=True) for t in pair]
-        accepted = mixed
-    return {"A": accepted[:LIST_SIZE], "B": accepted[LIST_SIZE:]}
+    return accepted
 
 
 def patch_axis_mm(physics, joint: str) -> np.ndarray:

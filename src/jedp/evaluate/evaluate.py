@@ -263,7 +263,7 @@ def print_report(result: dict[str, Any]) -> None:
     table = Table(
         title=f"{who} on {result['env_id']} (targetlist_{result['target_list']}, {result['steps_run']} steps)"
     )
-    for col in ("target", "eps", "distinct", "SR %", "AE mm", "NS", "TL mm", "probe mm", "TL/dec mm"):
+    for col in ("target", "eps", "distinct", "SR %", "AE mm", "NS", "NT s", "TL mm", "probe mm", "TL/dec mm"):
         table.add_column(col, justify="right")
 
     def row(name: str, m: dict) -> None:
@@ -276,6 +276,7 @@ def print_report(result: dict[str, Any]) -> None:
             f"{m['SR']:.1f}",
             f"{m['AE']:.2f}",
             f"{m['NS']:.1f}",
+            f"{m.get('NT', float('nan')):.2f}",
             f"{m['TL']:.1f}",
             f"{m['TL_probe']:.1f}",
             f"{m.get('TL_decision', float('nan')):.1f}",
@@ -287,6 +288,7 @@ def print_report(result: dict[str, Any]) -> None:
     console = Console()
     console.print(table)
     console.print(
+        "NT: simulated seconds to success, probes included. "
         "distinct: episodes with different trajectories (target and final tip to "
         f"{result.get('distinct_tip_resolution_mm', DISTINCT_TIP_MM)} mm). TL: tip path summed every substep, "
         "probes' share in probe; TL/dec: sampled once per RL decision"

@@ -7,6 +7,8 @@
 | AE_success | the same over the successful episodes only: the paper's AE (under 3 mm even at  |
 |        | 72 % SR) can only be this one                                                       |
 | NS     | navigation steps: mean number of RL steps of the successful episodes               |
+| NT     | navigation time: the same episodes' mean simulated seconds from reset to success   |
+|        | (probes included: a v1 JEDP-RL decision lasts 180 ms, a v2 decision of every method 250 ms) |
 | TL     | trajectory length: mean tip path length of the successful episodes (mm), summed over |
 |        | every 5 ms substep, probes included; ``TL_probe`` is the probes' share              |
 | TL_decision | the same, sampled once per RL decision (the tip after reset and after each step); |
@@ -46,6 +48,8 @@ class Episode:
     """The tip's absolute position at the episode's end (``info["tip_mm"]``)."""
     probe_share: float = float("nan")
     """Share of the episode's decisions that probed J (``info["probe_share"]``: JEDP wrappers; NaN without)."""
+    time_s: float = float("nan")
+    """Simulated seconds from reset to the episode's end (``info["episode_time_s"]``); NaN where not recorded."""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -76,9 +80,11 @@ def summarize(episodes: Iterable[Episode]) -> dict[str, float]:
         "AE": _mean([e.final_error_mm for e in eps]),
         "AE_success": _mean([e.final_error_mm for e in ok]),
         "NS": _mean([e.steps for e in ok]),
+        "NT": _mean([e.time_s for e in ok if np.isfinite(e.time_s)]),
         "TL": _mean([e.path_mm for e in ok]),
         "TL_probe": _mean([e.probe_path_mm for e in ok]),
         "NS_all": _mean([e.steps for e in eps]),
+        "NT_all": _mean([e.time_s for e in eps if np.isfinite(e.time_s)]),
         "TL_all": _mean([e.path_mm for e in eps]),
         "TL_decision": _mean([e.path_per_decision_mm for e in ok]),
         "TL_decision_all": _mean([e.path_per_decision_mm for e in eps]),

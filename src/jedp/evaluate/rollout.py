@@ -64,6 +64,7 @@ def run_episode(
         path_per_decision_mm=float(info.get("path_per_decision_mm", float("nan"))),
         final_tip_mm=None if "tip_mm" not in info else tuple(float(x) for x in info["tip_mm"]),
         probe_share=float(info.get("probe_share", float("nan"))),
+        time_s=float(info.get("episode_time_s", float("nan"))),
     )
     return ep, steps, np.array(tips)
 

@@ -409,3 +409,15 @@ def cable_targets(rest_lengths_m: np.ndarray, pulls_mm: np.ndarray, slack_mm: fl
     net = pulls - pulls[..., _ANTAGONIST_INDEX]
     slack = np.minimum(np.maximum(-net, 0.0), slack_mm)
     return rest_lengths_m - (net - slack) * 1e-3
+
+
+def random_bend_pulls(rng: np.random.Generator, low_mm: float, high_mm: float) -> np.ndarray:
+    """Cable pulls (C1..C4, mm) bending in a random direction: the pull split between two neighbouring cables."""
+    pulls = np.zeros(4)
+    ang = rng.uniform(0, 2 * np.pi)
+    mag = rng.uniform(low_mm, high_mm)
+    k = int(ang // (np.pi / 2)) % 4
+    frac = (ang % (np.pi / 2)) / (np.pi / 2)
+    pulls[k] = mag * (1 - frac)
+    pulls[(k + 1) % 4] = mag * frac
+    return pulls
