@@ -29,6 +29,11 @@ def auto_rollout(method: str, n_envs: int) -> str:
     return "async" if n_envs > 1 and supports_async(method) else "lockstep"
 
 
+def lockstep_vec_env(n_envs: int) -> str:
+    """The vec env ``vec_env="auto"`` means for lockstep rollouts: envs in threads, or one env in-process."""
+    return "thread" if n_envs > 1 else "dummy"
+
+
 def resolve_rollout(cfg: TrainConfig) -> TrainConfig:
     """``cfg`` with ``rollout="auto"`` and ``vec_env="auto"`` made concrete, as a new run records them.
 
@@ -42,7 +47,7 @@ def resolve_rollout(cfg: TrainConfig) -> TrainConfig:
     rollout = auto_rollout(cfg.method, cfg.n_envs) if cfg.rollout == "auto" else cfg.rollout
     vec_env = cfg.vec_env
     if vec_env == "auto":
-        vec_env = "subproc" if rollout == "async" else ("thread" if cfg.n_envs > 1 else "dummy")
+        vec_env = "subproc" if rollout == "async" else lockstep_vec_env(cfg.n_envs)
     return dataclasses.replace(cfg, rollout=rollout, vec_env=vec_env)
 
 

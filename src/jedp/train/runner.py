@@ -20,7 +20,7 @@ import gymnasium as gym
 
 from jedp.methods import get_method
 from jedp.runs import folder
-from jedp.runs.config import TrainConfig, check_steps, resolve_rollout
+from jedp.runs.config import TrainConfig, check_steps, lockstep_vec_env, resolve_rollout
 from jedp.runs.lock import FolderLock
 
 __all__ = [
@@ -65,7 +65,7 @@ def make_vec_env(cfg: TrainConfig, n_envs: int | None = None, seed: int | None =
     from jedp.train.thread_vec_env import SubprocVecEnv32, ThreadVecEnv
 
     n = n_envs or cfg.n_envs
-    kind = cfg.vec_env if cfg.vec_env != "auto" else ("thread" if n > 1 else "dummy")
+    kind = cfg.vec_env if cfg.vec_env != "auto" else lockstep_vec_env(n)
     factory = make_worker_env if kind == "subproc" else make_env
     fns = [partial(factory, cfg.env_id, cfg.method, cfg.env_kwargs, cfg.jacobian) for _ in range(n)]
     venv = {"thread": ThreadVecEnv, "subproc": SubprocVecEnv32, "dummy": DummyVecEnv}[kind](fns)
