@@ -51,8 +51,9 @@ NON_ORACLE = ("fixed-jacobian", "jacobian-physical")
 DEPTHS_MM = (110.0, 150.0, 190.0)
 
 
-#: Envs the acceptance thresholds are set for (issue 10: Stomach-v1; the vessels' measures are reported).
-THRESHOLD_ENVS = ("JEDP/Stomach-v1",)
+#: Envs the acceptance thresholds are set for (issue 10: Stomach-v1; the v2 issue: Stomach-v2; the vessels' measures
+#: are reported).
+THRESHOLD_ENVS = ("JEDP/Stomach-v1", "JEDP/Stomach-v2")
 
 
 def wall_geoms(base) -> set[int]:

@@ -45,6 +45,43 @@ class _Returns(gym.Wrapper):
         return out
 
 
+def _episode(env: _Returns, policy, target_index: int, seed: int) -> dict:
+    ep, _, _ = run_episode(env, policy, target_index=target_index, seed=seed)
+    base = env.unwrapped
+    start_tip = base._start_states[base.start_index].tip_mm
+    return {
+        "target": target_index,
+        "reach_mm": float(np.linalg.norm(base.target_positions_mm[target_index] - start_tip)),
+        "success": ep.success,
+        "unstable": ep.unstable,
+        "steps": ep.steps,
+        "time_s": ep.time_s,
+        "TL_decision": ep.path_per_decision_mm,
+        "return_terms": dict(env.terms),
+    }
+
+
+def _row(label: str, sel: list[dict]) -> str:
+    ok = [r for r in sel if r["success"]]
+    ns = np.array([r["steps"] for r in ok], float)
+    tl = np.array([r["TL_decision"] for r in ok], float)
+    share = np.array([r["return_terms"]["success"] / sum(r["return_terms"].values()) for r in ok], float)
+
+    def q(a: np.ndarray, p: float) -> float:
+        return float(np.percentile(a, p)) if len(a) else float("nan")
+
+    return (
+        f"| {label} | {len(sel)} | {100 * len(ok) / len(sel):.1f} | {q(ns, 50):.0f} | "
+        f"{q(ns, 25):.0f}-{q(ns, 75):.0f} | {q(ns, 90):.0f} | {q(tl, 50):.1f} | {100 * q(share, 50):.1f} % |"
+    )
+
+
+HEADER = (
+    "| {first} | episodes | SR % | NS median | NS p25-p75 | NS p90 | TL/dec median (mm) "
+    "| success bonus / return, median |\n|---|---:|---:|---:|---:|---:|---:|---:|"
+)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="JEDP/Stomach-v2")
@@ -58,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--insertion-mm", type=float, nargs=2, default=(20.0, 150.0), help="the candidates' further insertion range"
     )
+    ap.add_argument("--confirm-episodes", type=int, default=100, help="episodes on the shipped targetlist_B")
     ap.add_argument("--out", default="benchmarks/results/v2_reach_calibration.md")
     args = ap.parse_args(argv)
     t0 = time.time()
@@ -75,23 +113,18 @@ def main(argv: list[str] | None = None) -> int:
         path = write_target_lists(args.anatomy, {"A": candidates, "B": candidates}, Path(tmp) / "c.json")
         env = _Returns(gym.make(args.env, target_list="A", targets_file=path, max_episode_steps=args.max_steps))
         policy = make_controller(args.controller, env)
-        for k, (target, reach) in enumerate(found):
+        for k, (_, reach) in enumerate(found):
             for e in range(args.episodes):
-                ep, _, _ = run_episode(env, policy, target_index=k, seed=args.seed * 1000 + k * 10 + e)
-                start_tip = env.unwrapped._start_states[env.unwrapped.start_index].tip_mm
-                rows.append(
-                    {
-                        "candidate": k,
-                        "generated_reach_mm": reach,
-                        "reach_mm": float(np.linalg.norm(np.asarray(target.position_mm) - start_tip)),
-                        "success": ep.success,
-                        "steps": ep.steps,
-                        "TL_decision": ep.path_per_decision_mm,
-                        "return_terms": dict(env.terms),
-                    }
-                )
+                episode = _episode(env, policy, k, args.seed * 1000 + k * 10 + e)
+                rows.append({"candidate": k, "generated_reach_mm": reach, **episode})
             print(f"candidate {k + 1}/{len(found)}: reach {reach:.1f} mm", flush=True)
         env.close()
+    # The shipped targetlist_B with the registered env (its episode limit), targets cycled.
+    env = _Returns(gym.make(args.env, target_list="B"))
+    policy = make_controller(args.controller, env)
+    confirm = [_episode(env, policy, k % 10, 100_000 + k) for k in range(args.confirm_episodes)]
+    env.close()
+    limit = gym.spec(args.env).max_episode_steps
     edges = [float(x) for x in args.bands.split(",")]
     lines = [
         "# Stomach-v2 reach calibration: the `jacobian` controller's decisions to a target, by distance",
@@ -100,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; wall time {(time.time() - t0) / 60:.1f} min.",
         f"Command: `python benchmarks/v2_reach_calibration.py --candidates {args.candidates} "
         f"--episodes {args.episodes} --max-steps {args.max_steps} --seed {args.seed} "
-        f"--insertion-mm {args.insertion_mm[0]:g} {args.insertion_mm[1]:g}`",
+        f"--insertion-mm {args.insertion_mm[0]:g} {args.insertion_mm[1]:g} --confirm-episodes {args.confirm_episodes}`",
         "",
         f"{len(found)} candidate targets from the anatomy's generator (its green zones, on the moving mucosa; no reach "
         f"filter; inserting {args.insertion_mm[0]:g}-{args.insertion_mm[1]:g} mm further from the start), "
@@ -109,29 +142,30 @@ def main(argv: list[str] | None = None) -> int:
         "decisions of the successful episodes; TL/dec: their tip path sampled once per decision; the success bonus's "
         "share of a successful episode's return (every reward term summed).",
         "",
-        "| reach band (mm) | episodes | SR % | NS median | NS p25-p75 | NS p90 | TL/dec median (mm) "
-        "| success bonus / return, median |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        HEADER.format(first="reach band (mm)"),
     ]
     for lo, hi in itertools.pairwise(edges):
         sel = [r for r in rows if lo <= r["reach_mm"] < hi]
-        if not sel:
-            continue
-        ok = [r for r in sel if r["success"]]
-        ns = np.array([r["steps"] for r in ok], float)
-        tl = np.array([r["TL_decision"] for r in ok], float)
-        share = np.array([r["return_terms"]["success"] / sum(r["return_terms"].values()) for r in ok], float)
-        q = lambda a, p: float(np.percentile(a, p)) if len(a) else float("nan")
-        lines.append(
-            f"| {lo:.0f}-{hi:.0f} | {len(sel)} | {100 * len(ok) / len(sel):.1f} | {q(ns, 50):.0f} | "
-            f"{q(ns, 25):.0f}-{q(ns, 75):.0f} | {q(ns, 90):.0f} | {q(tl, 50):.1f} | {100 * q(share, 50):.1f} % |"
-        )
+        if sel:
+            lines.append(_row(f"{lo:.0f}-{hi:.0f}", sel))
+    ok_b = [r for r in confirm if r["success"]]
+    lines += [
+        "",
+        f"## The shipped targetlist_B, `{args.env}` as registered (episode limit {limit})",
+        "",
+        f"{len(confirm)} episodes, targets cycled, reset seeds 100000 + k; reach from each episode's drawn start. "
+        f"Unstable episodes: {sum(r['unstable'] for r in confirm)}. Navigation time (simulated seconds to success), "
+        f"median: {np.median([r['time_s'] for r in ok_b]) if ok_b else float('nan'):.2f} s. Reach, median "
+        f"{np.median([r['reach_mm'] for r in confirm]):.1f} mm.",
+        "",
+        HEADER.format(first="targets"),
+        _row("targetlist_B", confirm),
+    ]
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
-    out.with_suffix(".json").write_text(
-        json.dumps({"machine": machine_info(), "args": vars(args), "episodes": rows}, indent=1) + "\n"
-    )
+    record = {"machine": machine_info(), "args": vars(args), "episodes": rows, "targetlist_B": confirm}
+    out.with_suffix(".json").write_text(json.dumps(record, indent=1) + "\n")
     print("\n".join(lines))
     return 0
 

@@ -25,11 +25,11 @@ phase). Targets lie on the moving mucosa of v1's green zones (the J-bend and the
 tip of the start they were generated from (``TARGET_REACH_MM``). That band was chosen by measurement
 (``benchmarks/v2_reach_calibration.py``, ``benchmarks/results/v2_reach_calibration.md``) so that the
 ``jacobian`` controller's successful episodes take 20-40 decisions on median, the paper's 26-32.5 navigation
-steps: at v1's speeds it reaches targets 40-100 mm away in a median 11-14 decisions, 100-130 mm away in 23
-(90th percentile 40). The paper's targets lie about 20 mm from where its navigations start (trajectory lengths
+steps: at v1's speeds it reaches targets 40-100 mm away in a median 11-14 decisions, 100-130 mm away in 22
+(90th percentile 36). The paper's targets lie about 20 mm from where its navigations start (trajectory lengths
 of 19.6 / 21.4 mm); at v1's drive speed even targets 40-60 mm away take the controller only 12 decisions, so
 NS and TL cannot both match the paper's here: we match NS (the issue's criterion) and report TL beside the
-paper's, several times longer. **Episode limit**: 80 decisions (20 s), twice that 90th percentile.
+paper's, several times longer. **Episode limit**: 72 decisions (18 s), twice that 90th percentile.
 """
 
 from __future__ import annotations
@@ -97,7 +97,7 @@ ENTRY = register_anatomy(
         name="stomach_v2",
         env_id="JEDP/Stomach-v2",
         make=make_stomach_v2,
-        max_episode_steps=80,
+        max_episode_steps=72,
         insertion_max_mm=ROBOT_V1.insertion_max_mm,
         robot=ROBOT_V1,
         env_kwargs=ENV_KWARGS_V2,
