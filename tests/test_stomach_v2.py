@@ -148,3 +148,15 @@ def test_check_env(wrapped):
         e = JacobianExploration(e)
     check_env(e, skip_render_check=True)
     e.close()
+
+
+def test_evaluations_report_navigation_time_in_simulated_seconds():
+    from jedp.evaluate.metrics import Episode, summarize
+    from jedp.evaluate.rollout import run_episode
+
+    e = gym.make(ENV, max_episode_steps=3)
+    ep, steps, _ = run_episode(e, lambda obs: np.zeros(5, np.float32), target_index=0, seed=0)
+    e.close()
+    assert steps == 3 and ep.time_s == pytest.approx(3 * DECISION_S)
+    m = summarize([Episode(0, True, 1.0, 4, 10.0, time_s=1.0), Episode(1, False, 9.0, 72, 50.0, time_s=18.0)])
+    assert m["NT"] == 1.0 and m["NT_all"] == pytest.approx(9.5)  # NT over successes, like NS
