@@ -263,7 +263,8 @@ def print_report(result: dict[str, Any]) -> None:
     table = Table(
         title=f"{who} on {result['env_id']} (targetlist_{result['target_list']}, {result['steps_run']} steps)"
     )
-    for col in ("target", "eps", "distinct", "SR %", "AE mm", "NS", "NT s", "TL mm", "probe mm", "TL/dec mm"):
+    table.add_column("target", justify="right", min_width=7)  # "overall" stays whole in an 80-column console
+    for col in ("eps", "distinct", "SR %", "AE mm", "NS", "NT s", "TL mm", "probe mm", "TL/dec mm"):
         table.add_column(col, justify="right")
 
     def row(name: str, m: dict) -> None:
