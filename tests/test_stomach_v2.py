@@ -160,3 +160,19 @@ def test_evaluations_report_navigation_time_in_simulated_seconds():
     assert steps == 3 and ep.time_s == pytest.approx(3 * DECISION_S)
     m = summarize([Episode(0, True, 1.0, 4, 10.0, time_s=1.0), Episode(1, False, 9.0, 72, 50.0, time_s=18.0)])
     assert m["NT"] == 1.0 and m["NT_all"] == pytest.approx(9.5)  # NT over successes, like NS
+
+
+def test_a_restored_snapshot_restores_the_decision_clock():
+    """After a restore, the next step's action gets what the restored decision had left, not what the
+    discarded timeline had."""
+    env = JacobianExploration(gym.make(ENV))
+    base = env.unwrapped
+    env.reset(seed=3)  # the probes ran: 150 ms of the first decision are spent
+    snap = base.save_state()
+    _, _, _, _, info = env.step(np.zeros(5, np.float32))  # and the next decision's probes too
+    base.restore_state(snap)
+    t0 = base.physics.data.time
+    _, _, _, _, info = base.step(np.zeros(5, np.float32))
+    assert base.physics.data.time - t0 == pytest.approx(DECISION_S - 6 * PROBE_S, abs=1e-9)
+    assert info["decision_s"] == pytest.approx(DECISION_S, abs=1e-9)
+    env.close()

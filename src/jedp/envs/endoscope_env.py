@@ -455,10 +455,15 @@ class EndoscopeEnv(gym.Env):
             self.target_index,
             self.path_per_decision_mm,
             tip,
+            (self._episode_start_s, self._decision_time_s, self._decision_s),
         )
 
     def restore_state(self, snapshot) -> None:
-        state, self._distance, self.probe_path_mm, last, self.target_index, self.path_per_decision_mm, tip = snapshot
+        state, self._distance, self.probe_path_mm, last, self.target_index, self.path_per_decision_mm, tip = snapshot[
+            :7
+        ]
+        if len(snapshot) > 7:  # the decision clock (``probes_in_decision``): where the decision started
+            self._episode_start_s, self._decision_time_s, self._decision_s = snapshot[7]
         self._decision_tip_mm = None if tip is None else tip.copy()
         self.physics.restore_state(state)
         self._target = None
