@@ -393,7 +393,7 @@ def report(results: dict, args, wall_s: float) -> str:
                     + " |"
                 )
             lines.append("")
-    lines += ["![tip-position cosine](jacobian_quality.png)", ""]
+    lines += [f"![tip-position cosine]({Path(args.out).with_suffix('.png').name})", ""]
     return "\n".join(lines)
 
 
