@@ -5,8 +5,9 @@ decisions on median (the paper's 26-32.5 navigation steps), at v1's drive speed 
 candidate targets with the anatomy's own generator (``jedp.envs.target_generation.reachable_targets``) with no
 reach filter, runs the controller to each from ``--episodes`` stored starts, and tabulates the median NS, SR
 and trajectory length per band of the candidate's distance from the start tip it was generated from. The
-anatomy's ``TARGET_REACH_MM`` is then the band whose median NS lies in 20-40; the episode limit is set from the
-successful episodes' NS in that band (``--limit-quantile`` times ``--limit-factor``).
+anatomy's ``TARGET_REACH_MM`` is then the band whose median NS lies in 20-40, and its episode limit twice that
+band's 90th percentile of NS (both set in ``jedp/anatomies/stomach_v2.py``). The last table checks the shipped
+targetlist_B with the env as registered.
 
     python benchmarks/v2_reach_calibration.py --out benchmarks/results/v2_reach_calibration.md
 """

@@ -214,7 +214,7 @@ class EndoscopeEnv(gym.Env):
             raise ValueError(f"tip_noise_mm must be a finite number >= 0 (mm, SD per axis), got {tip_noise_mm!r}")
         self.tip_noise_mm = float(tip_noise_mm)
         if start is not None and not isinstance(start, StartStates):
-            raise ValueError(f"start must be a jedp.envs.StartStates or None, got {start!r}")
+            raise ValueError(f"start must be a jedp.sim.start_states.StartStates or None, got {start!r}")
         if probes_in_decision not in (True, False):
             raise ValueError(f"probes_in_decision must be True or False, got {probes_in_decision!r}")
         self.start = start
@@ -335,7 +335,7 @@ class EndoscopeEnv(gym.Env):
         if self.start is None:
             phase = float(self.np_random.uniform(0.0, self.physics.anatomy.motion_period_s))
             self.physics.reset(time_offset_s=phase)
-        else:  # a stored start inside the anatomy, at its own wall-motion phase (``jedp.envs.start_states``)
+        else:  # a stored start inside the anatomy, at its own wall-motion phase (``jedp.sim.start_states``)
             if self._start_states is None:
                 self._start_states = start_states(self.physics, self.start)
             self.start_index = int(self.np_random.integers(len(self._start_states)))
@@ -459,11 +459,11 @@ class EndoscopeEnv(gym.Env):
         )
 
     def restore_state(self, snapshot) -> None:
-        state, self._distance, self.probe_path_mm, last, self.target_index, self.path_per_decision_mm, tip = snapshot[
-            :7
-        ]
-        if len(snapshot) > 7:  # the decision clock (``probes_in_decision``): where the decision started
-            self._episode_start_s, self._decision_time_s, self._decision_s = snapshot[7]
+        state, self._distance, self.probe_path_mm, last, self.target_index, self.path_per_decision_mm, tip, clock = (
+            snapshot
+        )
+        # The decision clock (``probes_in_decision``): where the episode and the current decision started.
+        self._episode_start_s, self._decision_time_s, self._decision_s = clock
         self._decision_tip_mm = None if tip is None else tip.copy()
         self.physics.restore_state(state)
         self._target = None
