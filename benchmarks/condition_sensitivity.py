@@ -172,10 +172,17 @@ def hold_motion(env_id: str, kwargs: dict, depth_mm: float, seed: int) -> tuple[
         step = min(ACTION_LIMIT, (depth_mm - base.physics.insertion_mm) / gain)
         env.step(np.array([0, 0, 0, 0, step], np.float32))
     period = base.physics.anatomy.motion_period_s
-    n = int(np.ceil(period / base.physics.sim_cfg.control_period_s))
+    sim = base.physics.sim_cfg
+    # Sampled once per decision, at most every 60 ms (v1's decision): v2's 250 ms would see a heartbeat 4 times.
+    sample_s = min(sim.control_period_s, 0.06)
+    chunk = max(1, int(round(sample_s / sim.timestep_s)))
+    n = int(np.ceil(period / (chunk * sim.timestep_s)))
     tips, forces = [], []
     for _ in range(n):
-        base.step(np.zeros(5, np.float32))
+        if chunk == sim.substeps:
+            base.step(np.zeros(5, np.float32))
+        else:  # the actuation held, as a zero action would
+            base.physics.step(chunk)
         tips.append(base.physics.tip_pos_mm.copy())
         forces.append(float(np.linalg.norm(base.physics.contact_force_n)))
     env.close()

@@ -49,7 +49,14 @@ RESULTS = Path(__file__).resolve().parent / "results" / "env_throughput.md"
 ACTION_LIMIT = 0.4
 #: Cable pulled to drive into the wall, per env: C1 (+y) bends the tip into the stomach's cardia wall,
 #: C2 (+z) into the vessel trunk's upper wall.
-CONTACT_CABLE = {"JEDP/Stomach-v0": 0, "JEDP/Vessel-v0": 1, "JEDP/Stomach-v1": 0}
+CONTACT_CABLE = {
+    "JEDP/Stomach-v0": 0,
+    "JEDP/Vessel-v0": 1,
+    "JEDP/Stomach-v1": 0,
+    "JEDP/Vessel-v1": 1,
+    "JEDP/Stomach-v2": 0,
+    "JEDP/Vessel-v2": 1,
+}
 
 
 @dataclass
@@ -67,6 +74,8 @@ class Result:
     bare_mj_us: float = 0.0
     replay_mj_us: float = 0.0
     substeps: int = 0
+    dt: float = 0.0
+    """Simulated seconds per RL step (the env's decision period)."""
     mean_ncon: float = 0.0
     instrumented_wall_s: float = 0.0
     notes: list[str] = field(default_factory=list)
@@ -74,6 +83,16 @@ class Result:
     @property
     def steps_per_s(self) -> float:
         return self.steps / self.wall_s
+
+    @property
+    def sim_s_per_s(self) -> float:
+        """Simulated seconds per core-second (envs with different decision periods compare on this)."""
+        return self.steps_per_s * self.dt
+
+    @property
+    def episodes_per_min(self) -> float:
+        """Episodes ended (resets) per core-minute, resets included in the time (the ``random`` case)."""
+        return 60.0 * self.resets / self.wall_s
 
     @property
     def contact_fraction(self) -> float:
@@ -276,7 +295,7 @@ def bench_env(env_id: str, steps: int, seed: int) -> list[Result]:
     run_random(env, actions[: min(50, steps)], seed)  # warm-up (imports, caches)
 
     wall, resets, reset_s, contacts = run_random(env, actions, seed)
-    res = Result(env_id, "random", steps, wall, resets=resets, reset_s=reset_s, contact_steps=contacts)
+    res = Result(env_id, "random", steps, wall, resets=resets, reset_s=reset_s, contact_steps=contacts, dt=u.dt)
     with MjStepTimer() as timer:
         t = time.perf_counter()
         run_random(env, actions, seed)
@@ -294,7 +313,7 @@ def bench_env(env_id: str, steps: int, seed: int) -> list[Result]:
     snapshot = u.save_state()
     run_contact(env, pose, snapshot, min(50, steps), seed)  # warm-up
     wall, contacts = run_contact(env, pose, snapshot, steps, seed)
-    res = Result(env_id, "contact", steps, wall, contact_steps=contacts)
+    res = Result(env_id, "contact", steps, wall, contact_steps=contacts, dt=u.dt)
     res.notes.append(f"drove into the wall at actuation {np.round(pose, 2).tolist()} mm (C1..C4, M)")
     with MjStepTimer() as timer:
         t = time.perf_counter()
@@ -350,19 +369,20 @@ def relative_rates(results: list[Result]) -> list[str]:
     """Each env's RL steps/s over the first env's, per scenario, within each repeat (the cases of one repeat run
     minutes apart, the repeats interleave them, so the median ratio is what to compare across a drifting host)."""
     first = results[0].env_id
-    base = {(r.repeat, r.scenario): r.steps_per_s for r in results if r.env_id == first}
+    base = {(r.repeat, r.scenario): r.sim_s_per_s for r in results if r.env_id == first}
     out = []
     for env_id in dict.fromkeys(r.env_id for r in results if r.env_id != first):
         for scenario in dict.fromkeys(r.scenario for r in results):
             ratios = [
-                r.steps_per_s / base[(r.repeat, scenario)]
+                r.sim_s_per_s / base[(r.repeat, scenario)]
                 for r in results
                 if r.env_id == env_id and r.scenario == scenario and (r.repeat, scenario) in base
             ]
             if ratios:
                 each = ", ".join(f"{x:.2f}" for x in ratios)
                 out.append(
-                    f"* {env_id} / {first}, {scenario}: median **{statistics.median(ratios):.2f}** "
+                    f"* {env_id} / {first}, {scenario}, simulated s per core-s: median "
+                    f"**{statistics.median(ratios):.2f}** "
                     f"over {len(ratios)} repeat(s) ({each})."
                 )
     return out
@@ -373,23 +393,30 @@ def render_markdown(machine: dict[str, str], results: list[Result], profile: str
         "# Environment throughput",
         "",
         f"One process, single-threaded, {args.steps} RL steps per case (seed {args.seed}). One RL step = "
-        f"{results[0].substeps} MuJoCo steps (control period / time step).",
+        + ", ".join(
+            f"{r.substeps} MuJoCo steps of {1e3 * r.dt / r.substeps:.2f} ms in {r.env_id}"
+            for r in {r.env_id: r for r in results}.values()
+        )
+        + " (control period / time step). Envs with different decision periods compare on simulated seconds "
+        "per core-second.",
         "",
         "| | |",
         "|---|---|",
         *[f"| {k} | {v} |" for k, v in machine.items()],
         "",
-        "| repeat | env | scenario | RL steps/s | ms / RL step | contact fraction | mean contacts "
+        "| repeat | env | scenario | RL steps/s | simulated s / core-s | episodes / core-min | ms / RL step "
+        "| contact fraction | mean contacts "
         "| MuJoCo µs / substep (in env) | mj_step µs (bare loop) | mj_step µs (replay) "
         "| env / bound (bare loop) | env / bound (replay) | MuJoCo share of RL step "
         "| Python overhead / RL step (ms) | resets |",
-        "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in results:
         ms = 1e3 * r.wall_s / r.steps
         overhead_ms = 1e3 * (r.instrumented_wall_s - r.mj_s) / r.steps
         lines.append(
-            f"| {r.repeat + 1} | {r.env_id} | {r.scenario} | {r.steps_per_s:.0f} | {ms:.3f} | {r.contact_fraction:.2f} "
+            f"| {r.repeat + 1} | {r.env_id} | {r.scenario} | {r.steps_per_s:.0f} | {r.sim_s_per_s:.2f} "
+            f"| {r.episodes_per_min:.1f} | {ms:.3f} | {r.contact_fraction:.2f} "
             f"| {r.mean_ncon:.1f} | {r.mj_us:.1f} | {r.bare_mj_us:.1f} | {r.replay_mj_us:.1f} "
             f"| **{r.bound_ratio(r.bare_mj_us):.2f}** | **{r.bound_ratio(r.replay_mj_us):.2f}** | {r.mj_share:.0%} "
             f"| {overhead_ms:.3f} | {r.resets} |"

@@ -141,6 +141,7 @@ class EndoscopeEnv(gym.Env):
     | id                   | what changed                                                              |
     |----------------------|---------------------------------------------------------------------------|
     | ``JEDP/Stomach-v2``  | v1's stomach at the paper's 4 Hz (probes inside the decision), starts in the body |
+    | ``JEDP/Vessel-v2``   | v1's vessel at 4 Hz, starts in the aorta, targets at the closed ends of both iliacs |
     | ``JEDP/Stomach-v1``  | contact-rich: a J-shaped stomach of sprung wall patches, an oesophageal overtube |
     | ``JEDP/Vessel-v1``   | contact-rich: a bifurcating vessel with pulsatile flow and a 60 degree bend |
     | ``JEDP/*-v0``        | the first anatomies, frozen so that the v0 study's numbers stay reproducible |

@@ -75,7 +75,9 @@ def reachable_targets(
         start_tip = env.physics.tip_pos_mm.copy()
         waypoints = script(rng)
         if entry.scripted_from_start:  # offsets from the stored start pose the episode began at
-            waypoints = [env.physics.actuation_mm + wp for wp in waypoints]
+            # An offset can pass the drive's or a cable's stroke: the waypoint is where the clipped actuation stops.
+            lo, hi = env.actuation_limits_mm
+            waypoints = [np.clip(env.physics.actuation_mm + wp, lo, hi) for wp in waypoints]
         for wp in waypoints:
             # Move at the largest allowed action until the waypoint is reached, then let it settle.
             for _ in range(400):
