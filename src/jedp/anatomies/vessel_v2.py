@@ -39,7 +39,9 @@ reaches the lower iliac in 17 of 58 episodes, from the other 8 in 38 of 42 (the 
 starts bent only out of the bifurcation plane (C1 / C3) do no better (lower 60 %, upper 77 %, 60 episodes). Also
 tried (30 episodes each on list A): straight starts 67 %, starts at 10-30 mm 67 %, v1's 60 ms clock 63 %, the
 resolved-rate error capped at 10 / 25 mm per decision 57 / 73 %. The same harness on Vessel-v1 gives 63 % (its
-committed 90 % came from 20 episodes; the v1 study's controllers reached ~69 % there).
+committed 90 % came from 20 episodes; the v1 study's controllers reached ~69 % there). The non-oracle
+``jacobian-physical`` (physical probes inside the decision, collisions on) reaches the lower iliac in 88 % and the
+upper in 74 % (``vessel_v2_calibration_physical.md``): neither controller reaches 80 % in both branches.
 """
 
 from __future__ import annotations
