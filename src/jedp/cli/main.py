@@ -436,10 +436,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--rollout",
         choices=["auto", "lockstep", "async"],
         default=DEFAULT_ROLLOUT,
-        help="lockstep (default): SB3's rollouts (the policy acts on all envs, then all step); async: each env runs "
-        "its own policy-and-step loop in a thread (with --vec-env subproc: in its worker process, on a copy of the "
-        "policy), observation statistics frozen within a rollout (PPO methods only); auto: async in worker "
-        "processes where the method and --n-envs allow, else lockstep (the run's config.yaml records which)",
+        help="auto (default): async in worker processes where the method and --n-envs allow, else lockstep (the "
+        "run's config.yaml records which); lockstep: SB3's rollouts (the policy acts on all envs, then all step); "
+        "async: each env runs its own policy-and-step loop in a thread (with --vec-env subproc: in its worker "
+        "process, on a copy of the policy), observation statistics frozen within a rollout (PPO methods only)",
     )
     tr.add_argument("--out", default="runs", help="parent folder of the run folder")
     tr.add_argument("--hyperparams", default=None, help="rl-zoo3-style YAML (default: jedp/data/ppo.yml)")
@@ -533,9 +533,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--rollout",
         choices=["auto", "lockstep", "async"],
         default=None,
-        help="rollout collection of every training (see jedp train --rollout; default: a new folder lockstep, an "
+        help="rollout collection of every training (see jedp train --rollout; default: a new folder auto, an "
         "existing --out folder the rollout it was made with); auto: async in worker processes for every method "
-        "that supports it",
+        "that supports it, lockstep for the others",
     )
     rp.add_argument(
         "--methods",

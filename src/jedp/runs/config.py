@@ -14,9 +14,10 @@ VEC_ENVS = ("auto", "thread", "subproc", "dummy")
 ROLLOUTS = ("auto", "lockstep", "async")
 #: What a run or study folder written before ``rollout="auto"`` existed trained with (it names no ``rollout``).
 LEGACY_ROLLOUT = "lockstep"
-#: The rollout of ``jedp train`` and of a new study: ``lockstep`` until the learning check of async rollouts
-#: (``benchmarks/results/rollout_learning_check.md``) is powered for +-10 SR points; then ``auto``.
-DEFAULT_ROLLOUT = "lockstep"
+#: The rollout of ``jedp train`` and of a new study: ``auto`` since the learning check of async rollouts
+#: (``benchmarks/results/rollout_learning_check.md``) is powered for +-10 SR points and excludes a 10-point loss
+#: (2026-12-24); ``lockstep`` before. A study folder keeps the rollout it was made with (``study_rollout``).
+DEFAULT_ROLLOUT = "auto"
 
 
 def supports_async(method: str) -> bool:

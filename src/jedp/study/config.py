@@ -51,7 +51,8 @@ class StudyConfig:
     rollout: str = DEFAULT_ROLLOUT
     """Rollout collection of every training (``TrainConfig.rollout``): ``lockstep`` (SB3's), ``async`` (one
     policy-and-step loop per env in actor processes, observation statistics frozen within a rollout; PPO
-    methods only) or ``auto`` (async for every method that supports it, lockstep for the others). A folder
+    methods only) or ``auto`` (async for every method that supports it, lockstep for the others; the default since
+    the learning check was powered). A folder
     from before ``auto`` (its ``state.json`` without ``rollout``) is a lockstep study and resumes as one
     (``jedp.study.run.folder_rollout``)."""
 

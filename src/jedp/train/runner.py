@@ -210,7 +210,8 @@ def _resume_model(run_dir: Path, cfg: TrainConfig, venv, ckpt: tuple[Path, dict]
     how = f"exact: envs, RNGs and PPO's last observation{lstm} restored" if exact else "envs reset: no resume state"
     print(
         f"resuming {run_dir} from step {step} ({how}); kept {kept} episodes and {meta.get('wall_s', 0.0):.0f} s "
-        f"of training, dropped {purged} TensorBoard records logged after the checkpoint"
+        f"of training, dropped {purged} TensorBoard records logged after the checkpoint",
+        flush=True,  # a worker killed soon after (Ray, a preempted job) must not take the line with it
     )
     return _Start(model, episodes=kept, wall_s=float(meta.get("wall_s", 0.0)))
 
@@ -221,7 +222,7 @@ def _restart_in_place(run_dir: Path) -> None:
 
     (run_dir / "episodes.csv").unlink(missing_ok=True)
     shutil.rmtree(run_dir / "tb", ignore_errors=True)
-    print(f"{run_dir} has no checkpoint yet: starting it again from step 0")
+    print(f"{run_dir} has no checkpoint yet: starting it again from step 0", flush=True)
 
 
 def _open_resume(resume: str | Path, total_steps: int | None) -> tuple[Path, TrainConfig, bool]:
