@@ -30,6 +30,7 @@ import json
 import platform
 import sys
 import time
+from dataclasses import replace
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -201,12 +202,24 @@ def main() -> None:
         default=None,
         help="a trained run folder to evaluate beside the controllers (the solvability witness)",
     )
+    p.add_argument("--timestep-ms", type=float, default=None, help="override the env's MuJoCo time step")
+    p.add_argument("--solver-iterations", type=int, default=None, help="override the env's solver iterations")
     args = p.parse_args()
     t0 = time.time()
     env_id = args.env
     n_targets = len(gym.make(env_id, target_list="B").unwrapped.target_positions_mm)
     episodes = [(1000 + s, i) for s in range(args.seeds) for i in range(n_targets)]
-    conditions = {"nominal": {}, **{c.key: dict(c.env_kwargs) for c in TABLE2}}
+    # A time-stepping candidate (solver_accuracy.py's) checked the same way: every env of the run gets it.
+    overrides = {
+        k: v
+        for k, v in (
+            ("timestep_s", None if args.timestep_ms is None else args.timestep_ms / 1e3),
+            ("solver_iterations", args.solver_iterations),
+        )
+        if v is not None
+    }
+    sim = {"sim": replace(anatomy_of_env(env_id).sim_config(), **overrides)} if overrides else {}
+    conditions = {"nominal": {**sim}, **{c.key: {**sim, **c.env_kwargs} for c in TABLE2}}
 
     # 5. Controllers in every condition (and the actions of successful nominal episodes).
     ctrl = {c: {k: run_controller(env_id, kw, c, episodes) for k, kw in conditions.items()} for c in CONTROLLERS}
@@ -233,7 +246,8 @@ def main() -> None:
     ratios = []
     for e in nominal_ok[: max(1, len(nominal_ok) // 2)]:
         by_e = {
-            E: replay(env_id, {"young_modulus": E}, e, args.jacobian_every)["jacobians"] for E in (1e4, 1.5e4, 2.5e4)
+            E: replay(env_id, {**sim, "young_modulus": E}, e, args.jacobian_every)["jacobians"]
+            for E in (1e4, 1.5e4, 2.5e4)
         }
         for t, (j15, in_contact) in by_e[1.5e4].items():
             if in_contact and t in by_e[1e4] and t in by_e[2.5e4]:
@@ -246,10 +260,13 @@ def main() -> None:
     depths = sorted({min(d, reach) for d in DEPTHS_MM})
     hold = {}
     for key, kw in {
-        "nominal": {},
+        "nominal": {**sim},
         "peristalsis_x2_altered_tissue": conditions["peristalsis_x2_altered_tissue"],
-        "tissue_half": {"tissue_young_modulus": conditions["peristalsis_x2_altered_tissue"]["tissue_young_modulus"]},
-        "still": {"peristalsis_scale": 0.0},
+        "tissue_half": {
+            **sim,
+            "tissue_young_modulus": conditions["peristalsis_x2_altered_tissue"]["tissue_young_modulus"],
+        },
+        "still": {**sim, "peristalsis_scale": 0.0},
     }.items():
         hold[key] = [hold_motion(env_id, kw, d, seed=7) for d in depths]
     ptp = {k: [v[0] for v in vals] for k, vals in hold.items()}
