@@ -35,7 +35,7 @@ import pstats  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from dataclasses import dataclass, field  # noqa: E402
+from dataclasses import dataclass, field, replace  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import gymnasium as gym  # noqa: E402
@@ -57,6 +57,24 @@ CONTACT_CABLE = {
     "JEDP/Stomach-v2": 0,
     "JEDP/Vessel-v2": 1,
 }
+
+
+def make_bench_env(spec: str) -> gym.Env:
+    """``gym.make`` of ``ENV_ID`` or of ``ENV_ID@field=value,...``: the env with those ``SimConfig`` fields changed
+    (e.g. ``JEDP/Stomach-v2@solver_iterations=15``), so a time-stepping candidate is timed beside the registered
+    settings in one interleaved run."""
+    from jedp.anatomies.registry import anatomy_of_env
+
+    env_id, _, fields = spec.partition("@")
+    if not fields:
+        return gym.make(env_id)
+    changes = {}
+    for item in fields.split(","):
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--envs {spec!r}: expected ENV_ID@field=value,... (SimConfig fields)")
+        changes[key] = int(value) if value.lstrip("-").isdigit() else float(value)
+    return gym.make(env_id, sim=replace(anatomy_of_env(env_id).sim_config(), **changes))
 
 
 @dataclass
@@ -287,7 +305,7 @@ def run_contact(env: gym.Env, pose_mm: np.ndarray, snapshot, n: int, seed: int) 
 
 def bench_env(env_id: str, steps: int, seed: int) -> list[Result]:
     results = []
-    env = gym.make(env_id)
+    env = make_bench_env(env_id)
     u = env.unwrapped
     substeps = u.physics.sim_cfg.substeps
     rng = np.random.default_rng(seed)
@@ -309,7 +327,7 @@ def bench_env(env_id: str, steps: int, seed: int) -> list[Result]:
     del recorder
     results.append(res)
 
-    pose = drive_into_wall(env, env_id, CONTACT_CABLE[env_id], seed)
+    pose = drive_into_wall(env, env_id, CONTACT_CABLE[env_id.partition("@")[0]], seed)
     snapshot = u.save_state()
     run_contact(env, pose, snapshot, min(50, steps), seed)  # warm-up
     wall, contacts = run_contact(env, pose, snapshot, steps, seed)
@@ -460,7 +478,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=int, default=3000, help="RL steps per timed case")
     parser.add_argument("--out", type=Path, default=RESULTS, help="markdown report")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--envs", nargs="+", default=["JEDP/Stomach-v0", "JEDP/Vessel-v0", "JEDP/Stomach-v1"])
+    parser.add_argument(
+        "--envs",
+        nargs="+",
+        default=["JEDP/Stomach-v0", "JEDP/Vessel-v0", "JEDP/Stomach-v1"],
+        help="env ids, each optionally with SimConfig changes: JEDP/Stomach-v2@solver_iterations=15",
+    )
     parser.add_argument("--profile-steps", type=int, default=None, help="steps for cProfile (default: --steps)")
     parser.add_argument("--cpu", type=int, default=None, help="pin the process to this CPU (Linux)")
     parser.add_argument("--repeats", type=int, default=1, help="interleaved repeats of every env's cases")

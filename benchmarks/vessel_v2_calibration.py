@@ -99,6 +99,28 @@ def _summary(sel: list[dict], limit: int) -> dict:
     }
 
 
+def _start(env_id: str, depth_mm: list[float] | None, bend_mm: float | None) -> dict:
+    """The env's stored starts with another depth range or bend (a start calibration), as ``gym.make`` kwargs."""
+    if depth_mm is None and bend_mm is None:
+        return {}
+    from dataclasses import replace
+
+    from jedp.anatomies.registry import anatomy_of_env
+
+    start = anatomy_of_env(env_id).env_kwargs["start"]
+    if depth_mm is not None:
+        start = replace(start, depth_mm=tuple(depth_mm))
+    if bend_mm is not None:
+        start = replace(start, bend_pull_mm=(0.0, bend_mm))
+    return {"start": start}
+
+
+def _start_flags(args: argparse.Namespace) -> str:
+    """The command line's start options, as given."""
+    depth = "" if args.start_depth_mm is None else " --start-depth-mm {:g} {:g}".format(*args.start_depth_mm)
+    return depth + ("" if args.start_bend_mm is None else f" --start-bend-mm {args.start_bend_mm:g}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="JEDP/Vessel-v2")
@@ -107,7 +129,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-steps", type=int, default=160, help="calibration episode limit (decisions)")
     ap.add_argument("--out", default="benchmarks/results/vessel_v2_calibration.md")
     ap.add_argument("--from-json", default=None, help="re-render the tables from a previous run's JSON (no episodes)")
+    ap.add_argument(
+        "--start-depth-mm", type=float, nargs=2, default=None, help="other stored starts: drive travel LO HI (mm)"
+    )
+    ap.add_argument("--start-bend-mm", type=float, default=None, help="other stored starts: largest bend pull (mm)")
     args = ap.parse_args(argv)
+    start = _start(args.env, args.start_depth_mm, args.start_bend_mm)
     t0 = time.time()
     limit = gym.spec(args.env).max_episode_steps
     rows = []
@@ -116,10 +143,10 @@ def main(argv: list[str] | None = None) -> int:
         record = json.loads(Path(args.from_json).read_text())
         rows, machine, wall_min = record["episodes"], record["machine"], record["wall_min"]
         when = record.get("when", "?")
-        for key in ("env", "controller", "seeds", "max_steps"):
-            setattr(args, key, record["args"][key])
+        for key in ("env", "controller", "seeds", "max_steps", "start_depth_mm", "start_bend_mm"):
+            setattr(args, key, record["args"].get(key))
     for lst in () if args.from_json else ("A", "B"):
-        env = gym.make(args.env, target_list=lst, max_episode_steps=args.max_steps)
+        env = gym.make(args.env, target_list=lst, max_episode_steps=args.max_steps, **start)
         policy = make_controller(args.controller, env)
         wall = wall_geoms(env.unwrapped)
         for target in range(len(env.unwrapped.target_positions_mm)):
@@ -139,7 +166,8 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Machine: {machine_line(machine)}; {when}; wall time {wall_min:.1f} min.",
         f"Command: `python benchmarks/vessel_v2_calibration.py --seeds {args.seeds} --max-steps {args.max_steps}"
-        f"{'' if args.controller == 'jacobian' else ' --controller ' + args.controller} --out {args.out}`",
+        f"{'' if args.controller == 'jacobian' else ' --controller ' + args.controller}"
+        f"{_start_flags(args)} --out {args.out}`",
         "",
         f"{len(rows)} episodes: both shipped lists (A and B, 10 targets each, 5 per branch), {args.seeds} reset seeds "
         f"per target, each from a stored start in the aorta drawn by the seed; calibration limit {args.max_steps} "

@@ -52,8 +52,10 @@ def test_episodes_start_in_the_aorta_before_the_carina(env):
     base = env.unwrapped
     anatomy = base.physics.anatomy
     seen = set()
-    for seed in range(10):
+    for seed in range(80):  # every stored start: none may already be in a branch
         _, info = env.reset(seed=seed)
+        if info["start_index"] in seen:
+            continue
         seen.add(info["start_index"])
         lo, hi = START_VESSEL_V2.depth_mm
         assert lo - 1e-6 <= base.physics.insertion_mm <= hi + 1e-6
@@ -61,7 +63,7 @@ def test_episodes_start_in_the_aorta_before_the_carina(env):
         assert anatomy.branch_of(tip) is None  # still in the parent vessel
         assert anatomy.lumen_depth_mm(tip) > 0.0
         assert anatomy.axial_mm(tip) < anatomy.cfg.trunk_length_mm
-    assert len(seen) > 3
+    assert len(seen) == START_VESSEL_V2.count
 
 
 def test_targets_lie_at_the_ends_of_both_branches_five_per_list():

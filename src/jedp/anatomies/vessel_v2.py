@@ -42,6 +42,10 @@ resolved-rate error capped at 10 / 25 mm per decision 57 / 73 %. The same harnes
 committed 90 % came from 20 episodes; the v1 study's controllers reached ~69 % there). The non-oracle
 ``jacobian-physical`` (physical probes inside the decision, collisions on) reaches the lower iliac in 88 % and the
 upper in 74 % (``vessel_v2_calibration_physical.md``): neither controller reaches 80 % in both branches.
+Deeper, barely bent starts (``--start-depth-mm LO HI --start-bend-mm 0.5``, 100 episodes each on the shipped
+targets, ``vessel_v2_starts_*.md``) move the balance but do not close it: 40-50 mm, every start still in the
+aorta, lower 66 % / upper 86 %; 40-55 mm lower 74 % / upper 90 %, but two of its 16 starts already lie in an
+iliac (not "in the parent vessel"; with targets regenerated from those starts it gave 83 / 81 % over 200).
 """
 
 from __future__ import annotations
