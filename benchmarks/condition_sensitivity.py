@@ -210,14 +210,11 @@ def main() -> None:
     n_targets = len(gym.make(env_id, target_list="B").unwrapped.target_positions_mm)
     episodes = [(1000 + s, i) for s in range(args.seeds) for i in range(n_targets)]
     # A time-stepping candidate (solver_accuracy.py's) checked the same way: every env of the run gets it.
-    overrides = {
-        k: v
-        for k, v in (
-            ("timestep_s", None if args.timestep_ms is None else args.timestep_ms / 1e3),
-            ("solver_iterations", args.solver_iterations),
-        )
-        if v is not None
-    }
+    overrides = {}
+    if args.timestep_ms is not None:
+        overrides["timestep_s"] = args.timestep_ms / 1e3
+    if args.solver_iterations is not None:
+        overrides["solver_iterations"] = args.solver_iterations
     sim = {"sim": replace(anatomy_of_env(env_id).sim_config(), **overrides)} if overrides else {}
     conditions = {"nominal": {**sim}, **{c.key: {**sim, **c.env_kwargs} for c in TABLE2}}
 

@@ -36,7 +36,8 @@ from where its navigations start (trajectory lengths of 19.6 / 21.4 mm); at v1's
 ``benchmarks/solver_accuracy.py`` keeps in v1's accuracy class on v2's contact states (tip error p90 1.07 mm
 after one decision and 2.74 mm after three, against 0.83 / 3.47 mm for v1's 5 ms; 8.33 ms: 1.10 / 5.40 mm). It
 keeps v1's 30 PGS iterations: 15 are as accurate and keep the Table II conditions acting
-(``condition_sensitivity_stomach_v2_15it.md``), but what they save is not yet measured interleaved.
+(``condition_sensitivity_stomach_v2_15it.md``), but save little: 1.34x Stomach-v1 in contact against 1.27x
+at 30 on a quiet host (``env_throughput_v2_iterations.md``).
 Measured interleaved (``benchmarks/results/env_throughput_v2.md``): Stomach-v2 runs 1.28x Stomach-v1's simulated
 seconds per core-second in contact (median of 3 repeats) and 1.47x under random actions, short of the v2 issue's
 1.5x in contact.
