@@ -11,10 +11,10 @@ For ``JEDP/Stomach-v0`` and ``JEDP/Vessel-v0`` two scenarios are timed:
 
 For each case the same action sequence is run twice: once plain (the throughput), once with the physics'
 MuJoCo calls wrapped in a timer (same trajectory, the env is deterministic): each control period is one
-``mujoco.rollout`` call running its substeps plus one ``mj_forward``, which gives MuJoCo's own cost per
-substep and its share of an RL step; the rest is Python overhead (planning the period's controls, sensing,
-observation, reward, wrappers). A bare ``mj_step`` loop from the scenario's final state is timed too.
-Finally a cProfile of the stomach random case, top 10 by cumulative time.
+``mj_step2`` (its first substep), one ``mujoco.rollout`` call running the others and one ``mj_forward``, which
+gives MuJoCo's own cost per substep and its share of an RL step; the rest is Python overhead (planning the
+period's controls, sensing, observation, reward, wrappers). A bare ``mj_step`` loop from the scenario's final
+state is timed too. Finally a cProfile of the stomach random case, top 10 by cumulative time.
 
 Run: ``PYTHONPATH=src python benchmarks/env_throughput.py --steps 3000`` on an idle machine.
 """
@@ -132,9 +132,10 @@ class Result:
 class MjStepTimer:
     """Temporarily time the physics' MuJoCo calls (it calls them through the modules).
 
-    A control period is one ``mujoco.rollout`` call that runs all its substeps (``nstep`` ``mj_step``s)
-    followed by one ``mj_forward``: both count as MuJoCo time; ``calls`` counts substeps. Contacts are
-    sampled at the end of each rollout (weighted by its substeps).
+    A control period is at most one ``mj_step2`` (its first substep, where the previous period's closing
+    ``mj_forward`` ran at the same state: ``EndoscopePhysics._run``), one ``mujoco.rollout`` call that runs the
+    other substeps (``nstep`` ``mj_step``s) and one closing ``mj_forward``: all count as MuJoCo time; ``calls``
+    counts substeps. Contacts are sampled at the end of each rollout (weighted by its substeps).
     """
 
     def __init__(self) -> None:
@@ -143,9 +144,10 @@ class MjStepTimer:
         self.ncon = 0
         self._orig_rollout = mujoco.rollout.Rollout.rollout
         self._orig_forward = mujoco.mj_forward
+        self._orig_step2 = mujoco.mj_step2
 
     def __enter__(self) -> MjStepTimer:
-        orig_rollout, orig_forward = self._orig_rollout, self._orig_forward
+        orig_rollout, orig_forward, orig_step2 = self._orig_rollout, self._orig_forward, self._orig_step2
         clock = time.perf_counter
 
         def timed_rollout(rollout, model, data, *args, nstep, **kwargs):
@@ -161,13 +163,22 @@ class MjStepTimer:
             orig_forward(m, d)
             self.seconds += clock() - t
 
+        def timed_step2(m, d):
+            t = clock()
+            orig_step2(m, d)
+            self.seconds += clock() - t
+            self.calls += 1
+            self.ncon += d.ncon
+
         mujoco.rollout.Rollout.rollout = timed_rollout
         mujoco.mj_forward = timed_forward
+        mujoco.mj_step2 = timed_step2
         return self
 
     def __exit__(self, *exc) -> None:
         mujoco.rollout.Rollout.rollout = self._orig_rollout
         mujoco.mj_forward = self._orig_forward
+        mujoco.mj_step2 = self._orig_step2
 
 
 def bare_mj_step_us(env: gym.Env, n: int = 2000) -> float:
@@ -185,41 +196,39 @@ def bare_mj_step_us(env: gym.Env, n: int = 2000) -> float:
 
 
 class PeriodRecorder:
-    """Record every control period's rollout inputs (start state, warm start, per-substep controls) so that
-    ``replay_mj_step_us`` can time bare ``mj_step`` calls on exactly the states the env visited."""
+    """Record every control period's inputs (start state, warm start, per-substep controls) as the physics
+    runs it (``EndoscopePhysics._run``), so that ``replay_mj_step_us`` can time bare ``mj_step`` calls on
+    exactly the states the env visited."""
 
     def __init__(self) -> None:
+        from jedp.sim.physics import EndoscopePhysics
+
         self.periods: list[tuple] = []
-        self._orig = mujoco.rollout.Rollout.rollout
+        self._cls = EndoscopePhysics
+        self._orig = EndoscopePhysics._run
 
     def __enter__(self) -> PeriodRecorder:
-        orig = self._orig
+        orig, full = self._orig, mujoco.mjtState.mjSTATE_FULLPHYSICS
 
-        def recording(rollout, model, data, initial_state, control=None, *, control_spec, nstep, **kwargs):
-            warm = kwargs.get("initial_warmstart")
-            self.periods.append(
-                (
-                    model[0],
-                    np.array(initial_state[0]),
-                    None if warm is None else np.array(warm[0]),
-                    np.array(control[0]),
-                    int(control_spec),
-                )
-            )
-            return orig(rollout, model, data, initial_state, control, control_spec=control_spec, nstep=nstep, **kwargs)
+        def recording(phys, controls, n, states=None):
+            m, d = phys.model, phys.data
+            state0 = np.empty(mujoco.mj_stateSize(m, full))
+            mujoco.mj_getState(m, d, state0, full)
+            self.periods.append((m, state0, d.qacc_warmstart.copy(), np.array(controls[:n]), int(phys._control_spec)))
+            return orig(phys, controls, n, states)
 
-        mujoco.rollout.Rollout.rollout = recording
+        self._cls._run = recording
         return self
 
     def __exit__(self, *exc) -> None:
-        mujoco.rollout.Rollout.rollout = self._orig
+        self._cls._run = self._orig
 
 
-def replay_mj_step_us(periods: list[tuple]) -> float:
-    """Cost of ``mj_step`` on the recorded periods: each from its own start state and warm start, with its own
-    controls set before every substep (``mj_setState``, as the rollout does), in a scratch ``MjData``. The
-    physics bound on the same work as the env's, unlike a tight loop from one state (which, holding still,
-    can be cheaper per step than the states an episode visits)."""
+def replay_seconds(periods: list[tuple]) -> tuple[float, int]:
+    """Time of bare ``mj_step`` calls on the recorded periods, and their number: each period from its own start
+    state and warm start, with its own controls set before every substep (``mj_setState``, as the rollout does),
+    in a scratch ``MjData``. The physics bound on the same work as the env's, unlike a tight loop from one state
+    (which, holding still, can be cheaper per step than the states an episode visits)."""
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     step, set_state = mujoco.mj_step, mujoco.mj_setState
     data: dict[int, mujoco.MjData] = {}
@@ -236,6 +245,12 @@ def replay_mj_step_us(periods: list[tuple]) -> float:
             step(model, d)
         total += clock() - t
         n += len(controls)
+    return total, n
+
+
+def replay_mj_step_us(periods: list[tuple]) -> float:
+    """Cost of one ``mj_step`` on the recorded periods (``replay_seconds``), in µs."""
+    total, n = replay_seconds(periods)
     return 1e6 * total / max(n, 1)
 
 
@@ -444,8 +459,9 @@ def render_markdown(machine: dict[str, str], results: list[Result], profile: str
         "* RL steps/s: plain run (no instrumentation). `random` goes through the `gym.make` wrappers "
         "(TimeLimit, OrderEnforcing, PassiveEnvChecker) and includes the resets; `contact` steps the "
         "unwrapped env.",
-        "* MuJoCo µs / substep (in env): the physics' `mujoco.rollout` calls (one per control period, all its "
-        "substeps) and closing `mj_forward`s, timed in a second, identical run, per substep; the MuJoCo share is "
+        "* MuJoCo µs / substep (in env): the physics' MuJoCo calls (per control period: an `mj_step2` for its "
+        "first substep where the previous closing `mj_forward` ran at that state, one `mujoco.rollout` call for "
+        "the others, one closing `mj_forward`), timed in a second, identical run, per substep; the MuJoCo share is "
         "their total over that run's wall time, and the Python overhead is the rest of that run's time per RL step.",
         "* mj_step µs (bare loop): 2000 `mj_step` calls in a tight loop from the case's final state, controls held.",
         "* mj_step µs (replay): the same run's control periods replayed as bare `mj_step` calls, each period from "

@@ -368,22 +368,24 @@ class EndoscopeEnv(gym.Env):
         if not stable:
             info = self._info(success=False, unstable=True, terms={})
             return self._last_obs.copy(), 0.0, False, True, info
-        obs = self._observe()
-        self._sample_decision_tip()
-        d = self._distance = self._distance_to_target()
+        tip = phys.tip_pos_mm  # read once: the observation, the path, the distance and the info share it
+        force = phys.contact_force_n
+        obs = self._observe(tip=tip, force=force)
+        self._sample_decision_tip(tip)
+        d = self._distance = self._distance_to_target(tip)
         success = d <= self.success_radius_mm
         w = self.weights
         terms = {
             "progress": w["progress"] * (prev_d - d),
             "step": -w["step"],
             "path": -w["path"] * (phys.tip_path_mm - path_before),
-            "contact": -w["contact"] * _norm(phys.contact_force_n),
+            "contact": -w["contact"] * _norm(force),
             "success": w["success"] if success else 0.0,
         }
         reward = float(sum(terms.values()))
         if self.render_mode == "human":
             self.render()
-        return obs, reward, bool(success), False, self._info(success=success, unstable=False, terms=terms)
+        return obs, reward, bool(success), False, self._info(success=success, unstable=False, terms=terms, tip=tip)
 
     # ------------------------------------------------------------ model-level interface (Jacobian probes)
     def probe(self, action_delta: np.ndarray, *, contacts: bool = False) -> tuple[np.ndarray, bool]:
@@ -493,7 +495,7 @@ class EndoscopeEnv(gym.Env):
         if shape != (ACT_DIM,):
             raise ValueError(f"action must have shape ({ACT_DIM},) (C1..C4, M), got shape {shape}")
         a = np.asarray(action, dtype=np.float64)
-        if not np.isfinite(a).all():
+        if not (math.isfinite(float(a.sum())) or np.isfinite(a).all()):  # a finite sum: every entry finite
             bad = np.flatnonzero(~np.isfinite(a)).tolist()
             raise ValueError(
                 f"action must be finite, got {a.tolist()} (non-finite at index {bad}; NaN/inf in the policy output?)"
@@ -509,47 +511,55 @@ class EndoscopeEnv(gym.Env):
         elif self._noise_rng is None:
             self._noise_rng = np.random.default_rng([int(self.np_random.integers(2**63)), _NOISE_STREAM])
 
-    def _sample_decision_tip(self) -> None:
-        """Add the tip's displacement since the previous decision to ``path_per_decision_mm``."""
-        tip = self.physics.tip_pos_mm.copy()
+    def _sample_decision_tip(self, tip: np.ndarray | None = None) -> None:
+        """Add the tip's displacement since the previous decision to ``path_per_decision_mm`` (``tip``: the
+        physics' tip now, where the caller has read it)."""
+        tip = (self.physics.tip_pos_mm if tip is None else tip).copy()
         if self._decision_tip_mm is not None:  # None only in an env unpickled from before this existed
             self.path_per_decision_mm += _norm(tip - self._decision_tip_mm)
         self._decision_tip_mm = tip
 
-    def _distance_to_target(self) -> float:
+    def _distance_to_target(self, tip: np.ndarray | None = None) -> float:
         if self._anchor is not None:
             self._update_target()
-        return _norm(self.physics.tip_pos_mm - self._target)
+        return _norm((self.physics.tip_pos_mm if tip is None else tip) - self._target)
 
-    def _observe(self, end: PeriodEnd | None = None) -> np.ndarray:
-        """The observation now, or at a period's ``end`` read by ``EndoscopePhysics.step_increments``."""
+    def _observe(
+        self, end: PeriodEnd | None = None, *, tip: np.ndarray | None = None, force: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The observation now, or at a period's ``end`` read by ``EndoscopePhysics.step_increments``
+        (``tip``, ``force``: the physics' tip position and contact force now, where the caller has read them)."""
         p = self.physics if end is None else end
         obs = np.empty(self.layout.dim, np.float32)
         if self._anchor is not None:
             self._update_target(end)
+        if tip is None:
+            tip = p.tip_pos_mm
         if self.observation_mode == "absolute":
-            obs[0:3] = p.tip_pos_mm
+            obs[0:3] = tip
             obs[3:6] = self._target
             k = 6
         else:
-            obs[0:3] = p.tip_pos_mm - self._target
+            obs[0:3] = tip - self._target
             k = 3
         obs[k : k + 3] = p.tip_vel_mm_s
         obs[k + 3 : k + 7] = p.pulls_mm
         obs[k + 7] = p.insertion_mm
-        obs[k + 8 : k + 11] = p.contact_force_n
+        obs[k + 8 : k + 11] = p.contact_force_n if force is None else force
         obs[k + 11] = 1.0 if p.in_contact else 0.0
         if self.tip_noise_mm > 0:  # the tip sensor: every observed tip position, never the physics
             if self._noise_rng is None:
                 self._seed_noise(None)
             obs[0:3] += self._noise_rng.normal(0.0, self.tip_noise_mm, 3)
-        if not np.isfinite(obs).all():
+        if not (math.isfinite(float(obs.sum())) or np.isfinite(obs).all()):  # a finite sum: all finite
             np.nan_to_num(obs, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         np.minimum(np.maximum(obs, self._obs_low, out=obs), self._obs_high, out=obs)  # np.clip's numbers
         self._last_obs = obs
         return obs.copy()
 
-    def _info(self, *, success: bool, unstable: bool, terms: dict[str, float]) -> dict[str, Any]:
+    def _info(
+        self, *, success: bool, unstable: bool, terms: dict[str, float], tip: np.ndarray | None = None
+    ) -> dict[str, Any]:
         p = self.physics
         info: dict[str, Any] = {
             "is_success": bool(success),
@@ -559,7 +569,7 @@ class EndoscopeEnv(gym.Env):
             "probe_path_mm": self.probe_path_mm,
             "target_index": self.target_index,
             "target_mm": self._target.copy(),
-            "tip_mm": p.tip_pos_mm.copy(),
+            "tip_mm": p.tip_pos_mm if tip is None else tip.copy(),  # the property returns a fresh array
             "branch": self.target_branches[self.target_index],
             "sim_unstable": bool(unstable),
             "sim_time_s": float(p.data.time),

@@ -6,6 +6,7 @@ layout instead of typing sizes and slices.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,13 +19,13 @@ class ObservationLayout:
     groups: tuple[tuple[str, tuple[str, ...]], ...]
     """(group name, the names of its entries), in observation order."""
 
-    @property
+    @functools.cached_property
     def names(self) -> tuple[str, ...]:
         return tuple(n for _, names in self.groups for n in names)
 
-    @property
+    @functools.cached_property
     def dim(self) -> int:
-        return len(self.names)
+        return len(self.names)  # cached: every observation asks for it
 
     def slice(self, group: str) -> slice:
         """The slice of ``group`` in the observation vector."""

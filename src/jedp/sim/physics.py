@@ -71,9 +71,9 @@ class SimConfig:
                 f"SimConfig.control_period_s must be >= timestep_s={self.timestep_s!r}, got {self.control_period_s!r}"
             )
 
-    @property
+    @functools.cached_property
     def substeps(self) -> int:
-        return max(1, int(round(self.control_period_s / self.timestep_s)))
+        return max(1, int(round(self.control_period_s / self.timestep_s)))  # cached: asked every step
 
 
 @dataclass
@@ -144,6 +144,15 @@ class PeriodEnd(_SensorReadings):
 class EndoscopePhysics(_SensorReadings):
     """Robot + anatomy, compiled, with named access to the parts a task uses."""
 
+    #: Start a period with ``mj_step2`` where the previous closing ``mj_forward`` ran at the same state
+    #: (``_run``): the same trajectory bit for bit, without recomputing the position and velocity stages.
+    #: Off only to measure what it saves (``benchmarks/env_bound.py``).
+    reuse_closing_forward: bool = True
+    #: A period's closing forward pass skips the acceleration stage where nothing touches anything (``ncon ==
+    #: 0``): the only acceleration-stage reading, the contact sensor, is then zero, and the next substep
+    #: recomputes the stage with its own controls anyway (``_close_period``). Off only to measure it.
+    lazy_closing_acceleration: bool = True
+
     def __init__(self, robot: RobotConfig, anatomy: Anatomy, sim: SimConfig | None = None) -> None:
         self.robot_cfg = robot
         self.anatomy = anatomy
@@ -192,11 +201,17 @@ class EndoscopePhysics(_SensorReadings):
         self._rollout = mujoco.rollout.Rollout(nthread=0)
         self._control_spec = int(_CONTROLS_XFRC if anatomy.exerts_link_forces else _CONTROLS)
         self._ncontrol = mujoco.mj_stateSize(m, self._control_spec)
+        self._control_columns = self._make_control_columns()
         self._nstate = mujoco.mj_stateSize(m, _FULL)
         self._counts: dict[int, np.ndarray] = {}
+        self._reach: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._offsets: dict[tuple[int, float], np.ndarray] = {}
         # No actuator activations, mocap bodies, user data or plugins: the physics state is (time, qpos, qvel).
         self._state_is_time_qpos_qvel = self._nstate == 1 + m.nq + m.nv
+        self._contact_sensor = slice(self._sens["contact"][0], self._sens["contact"][0] + self._sens["contact"][1])
+        self._lazy_acceleration_ok = self._only_acceleration_sensor_is_contact()
+        # Where the last closing mj_forward ran (``_forward``); None: the next substep runs a full mj_step.
+        self._forwarded: tuple[np.ndarray, np.ndarray, int, int] | None = None
         self._tip_sensor = slice(self._sens["tip_pos"][0], self._sens["tip_pos"][0] + 3)
         self.reset()
 
@@ -251,7 +266,34 @@ class EndoscopePhysics(_SensorReadings):
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self.__dict__.setdefault("_offsets", {})  # pickled before the cache existed (older resume states)
+        self.__dict__.setdefault("_reach", {})
+        if "_control_columns" not in state:  # pickled before it existed
+            self._control_columns = self._make_control_columns()
+        if "_lazy_acceleration_ok" not in state:
+            adr, dim = self._sens["contact"]
+            self._contact_sensor = slice(adr, adr + dim)
+            self._lazy_acceleration_ok = self._only_acceleration_sensor_is_contact()
+        # An unpickled MjData need not carry the forward pass's intermediate results: the next substep recomputes.
+        self._forwarded = None
         self._rollout = mujoco.rollout.Rollout(nthread=0)
+
+    def _only_acceleration_sensor_is_contact(self) -> bool:
+        """Whether the contact sensor is the model's one acceleration-stage reading (no plugins, energy off):
+        then a contact-free closing forward can leave the acceleration stage out (``_close_period``)."""
+        m = self.model
+        acc = np.flatnonzero(m.sensor_needstage == mujoco.mjtStage.mjSTAGE_ACC)
+        energy = m.opt.enableflags & mujoco.mjtEnableBit.mjENBL_ENERGY
+        contact = m.sensor("contact").id
+        return list(acc) == [contact] and not energy and m.nplugin == 0
+
+    def _make_control_columns(self) -> _ControlColumns:
+        m = self.model
+        return _ControlColumns(
+            nu=m.nu,
+            servos=_as_slice(self._servo_actuators),
+            wall_loads=slice(m.nu + self._wall_dofs.start, m.nu + self._wall_dofs.stop),
+            has_xfrc=bool(self._control_spec & mujoco.mjtState.mjSTATE_XFRC_APPLIED),
+        )
 
     # ---------------------------------------------------------------- state
     def reset(self, time_offset_s: float = 0.0) -> None:
@@ -269,7 +311,7 @@ class EndoscopePhysics(_SensorReadings):
         d.qpos[self.wall_qpos] = self.anatomy.wall_displacement_m(self.time_offset_s)
         # The loads of the first substep, so that the initial observation sees them (same plan as step).
         mujoco.mj_setState(m, d, self._plan_controls(1)[0], self._control_spec)
-        mujoco.mj_forward(m, d)
+        self._forward()
 
     def save_state(self) -> PhysicsState:
         m, d = self.model, self.data
@@ -295,7 +337,7 @@ class EndoscopePhysics(_SensorReadings):
         self.time_offset_s = state.time_offset_s
         self.tip_path_mm = state.tip_path_mm
         d.warning.number[:] = state.warnings
-        mujoco.mj_forward(m, d)
+        self._forward()
 
     # ---------------------------------------------------------------- actuation
     def set_actuation(self, pulls_mm: np.ndarray, insertion_mm: float) -> None:
@@ -334,8 +376,8 @@ class EndoscopePhysics(_SensorReadings):
         if not self._slewing:
             return None
         err = self.actuation_mm - self.setpoint_mm
-        reach = self._substep_counts(n)[:, None] * self._max_slew_mm
-        setpoints = self.setpoint_mm + np.minimum(np.maximum(err, -reach), reach)
+        reach, neg_reach = self._slew_reach(n)
+        setpoints = self.setpoint_mm + np.minimum(np.maximum(err, neg_reach), reach)
         self.setpoint_mm = setpoints[-1].copy()
         self._slewing = bool((np.abs(err) > reach[-1]).any())
         return self._servo_ctrl(setpoints)
@@ -360,24 +402,24 @@ class EndoscopePhysics(_SensorReadings):
         filled a few substeps at a time: numpy releases the GIL for operations on more than 500 elements,
         and with envs stepping in threads every release can hand the GIL to another env mid-step.
         """
-        m = self.model
         time, ctrl0 = (self.data.time, self.data.ctrl) if start is None else start
         times = (time + self.time_offset_s) + self._substep_offsets(n)
         controls = np.zeros((n, self._ncontrol))
-        ctrl = controls[:, : m.nu]
+        cols = self._control_columns
+        ctrl = controls[:, : cols.nu]
         ctrl[:] = ctrl0
         planned = self._plan_slew(n)
         if planned is not None:
-            ctrl[:, self._servo_actuators] = planned
-        qfrc = controls[:, m.nu : m.nu + m.nv]
+            ctrl[:, cols.servos] = planned
         xfrc = None
-        if self._control_spec & mujoco.mjtState.mjSTATE_XFRC_APPLIED:
+        if cols.has_xfrc:
+            m = self.model
             xfrc = controls[:, m.nu + m.nv :].reshape(n, m.nbody, 6)
             link_pos = self.data.xpos[self.link_bodies].copy()
         # The signals are a few numbers per substep (numpy keeps the GIL); their products with the basis are not.
         signals = self.anatomy.wall_motion_signals(times)
         for chunk in _row_chunks(n, len(self.wall_dof)):  # cached: a tuple of slices per (rows, width)
-            qfrc[chunk, self._wall_dofs] = signals[chunk] @ self._wall_load_basis
+            controls[chunk, cols.wall_loads] = signals[chunk] @ self._wall_load_basis
         if xfrc is not None:
             for chunk in _row_chunks(n, 3 * len(self.link_bodies)):
                 forces = self.anatomy.link_forces_n(times[chunk], link_pos)
@@ -385,6 +427,14 @@ class EndoscopePhysics(_SensorReadings):
                     break
                 xfrc[chunk, self.link_bodies, :3] = forces
         return controls
+
+    def _slew_reach(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """How far (mm, +-) each set-point can have moved after each of the next ``n`` substeps (cached)."""
+        cached = self._reach.get(n)
+        if cached is None:
+            reach = self._substep_counts(n)[:, None] * self._max_slew_mm
+            cached = self._reach[n] = (reach, -reach)
+        return cached
 
     def _substep_counts(self, n: int) -> np.ndarray:
         """``[1, 2, ..., n]`` as floats (cached: np.arange releases the GIL)."""
@@ -469,8 +519,110 @@ class EndoscopePhysics(_SensorReadings):
         self.tip_path_mm = path
         return ends
 
+    def _forward(self) -> None:
+        """``mj_forward`` at the current state, remembered so that the next period can skip recomputing it.
+
+        What it remembers is the position and velocity it ran at (their bytes) and the option flags it ran
+        with (the probes toggle them): ``_run`` reuses its position- and velocity-stage results only at exactly
+        that state, so code that writes ``qpos``/``qvel`` (or the flags) in between gets a full ``mj_step``.
+        A state outside MuJoCo's bounds is not remembered: ``mj_step`` checks the state before its first stage
+        (``mj_checkPos`` / ``mj_checkVel``, which warn and reset), ``mj_step2`` does not.
+        """
+        mujoco.mj_forward(self.model, self.data)
+        self._remember_forward()
+
+    def _remember_forward(self) -> None:
+        qpos, qvel = self.data.qpos, self.data.qvel
+        reusable = self.reuse_closing_forward and self._state_is_time_qpos_qvel
+        if reusable and _within_bounds(qpos) and _within_bounds(qvel):
+            opt = self.model.opt
+            self._forwarded = (qpos.tobytes(), qvel.tobytes(), opt.disableflags, opt.enableflags)
+        else:
+            self._forwarded = None
+
+    def _close_period(self) -> None:
+        """The forward pass at a period's end: ``_forward``, or, where the robot touches nothing, its position
+        and velocity stages with their sensors only (``lazy_closing_acceleration``).
+
+        The acceleration stage (actuator and constraint forces, ``qacc``) feeds one reading, the contact
+        sensor, which is zero without contacts (what MuJoCo's sensor writes then; a test); the dynamics never
+        read it, because the next substep's ``mj_step2`` / ``mj_step`` recomputes it with its own controls. So
+        after a contact-free period ``qacc`` and the force arrays hold the last substep's values, not the end
+        state's; everything a step returns is the same bit for bit (the reference-trajectory tests). Call
+        ``forward()`` for a fully current ``MjData``.
+        """
+        if not (self.lazy_closing_acceleration and self._lazy_acceleration_ok):
+            self._forward()
+            return
+        m, d = self.model, self.data
+        # mj_forward's first two stages, as mj_forwardSkip runs them (energy off: checked at construction).
+        mujoco.mj_fwdPosition(m, d)
+        mujoco.mj_sensorPos(m, d)
+        mujoco.mj_fwdVelocity(m, d)
+        mujoco.mj_sensorVel(m, d)
+        if d.ncon:
+            mujoco.mj_forwardSkip(m, d, mujoco.mjtStage.mjSTAGE_VEL, 0)
+        else:
+            d.sensordata[self._contact_sensor] = 0.0
+        self._remember_forward()
+
+    def forward(self) -> None:
+        """``mj_forward`` at the current state: every ``MjData`` quantity current, the acceleration stage's too."""
+        self._forward()
+
+    def _forward_is_current(self) -> bool:
+        """Whether the last ``_forward`` ran at this very position, velocity and option flags."""
+        fwd = self._forwarded
+        if fwd is None:
+            return False
+        opt, d = self.model.opt, self.data
+        return (
+            fwd[0] == d.qpos.tobytes()
+            and fwd[1] == d.qvel.tobytes()
+            and fwd[2] == opt.disableflags
+            and fwd[3] == opt.enableflags
+        )
+
     def _run(self, controls: np.ndarray, n: int, states: np.ndarray | None = None) -> np.ndarray:
-        """Roll ``n`` substeps out from the current state; return the sensors of each substep (n x nsensor)."""
+        """Roll ``n`` substeps out from the current state; return the sensors of each substep (n x nsensor).
+
+        The first substep reuses the closing ``mj_forward`` of the previous period (or of a reset / restore)
+        when it ran at this state (``_forward_is_current``): ``mj_step`` is ``mj_forward`` then the
+        integrator, and the forward pass's position and velocity stages depend on the state only, not on the
+        controls, so setting the new controls and running ``mj_step2`` (the acceleration stage, its sensors,
+        the integrator) gives ``mj_step``'s result bit for bit (the reference-trajectory tests) at about half
+        its cost. The remaining substeps run in one ``mujoco.rollout`` call, as the whole period does otherwise.
+        """
+        m, d = self.model, self.data
+        sensordata = np.empty((1, n, m.nsensordata))
+        first = 0
+        if n > 0 and self._forward_is_current():
+            warnings = d.warning.number  # a view of MjData's counters
+            warnings[:] = 0  # as the rollout does before its first substep
+            mujoco.mj_setState(m, d, controls[0], self._control_spec)
+            mujoco.mj_step2(m, d)
+            sensordata[0, 0] = d.sensordata
+            if states is not None:
+                mujoco.mj_getState(m, d, states[0, 0], _FULL)
+            first = 1
+            if warnings.any():  # the rollout stops here too: the rest repeat the last outputs
+                sensordata[0, 1:] = d.sensordata
+                if states is not None:
+                    states[0, 1:] = states[0, 0]
+                first = n
+        self._forwarded = None
+        if first < n:
+            self._rollout_from_here(controls[first:], n - first, sensordata[:, first:], states, first)
+        # Bring kinematics, contacts and sensors up to the integrated state: observations are current,
+        # and a restored snapshot (which recomputes them) continues exactly like an uninterrupted run.
+        self._close_period()
+        return sensordata[0]
+
+    def _rollout_from_here(
+        self, controls: np.ndarray, n: int, sensordata: np.ndarray, states: np.ndarray | None, first: int
+    ) -> None:
+        """``n`` substeps in one ``mujoco.rollout`` call from the current state and warm start, writing into
+        ``sensordata`` and ``states[:, first:]`` (views of the caller's arrays)."""
         m, d = self.model, self.data
         state0 = np.empty((1, self._nstate))
         if self._state_is_time_qpos_qvel:  # numpy copies of small arrays keep the GIL (mj_getState drops it)
@@ -479,8 +631,8 @@ class EndoscopePhysics(_SensorReadings):
             state0[0, 1 + m.nq :] = d.qvel
         else:
             mujoco.mj_getState(m, d, state0[0], _FULL)
-        sensordata = np.empty((1, n, m.nsensordata))
         # Clears the warning counters first and stops at the first warning (divergence: MuJoCo auto-resets).
+        # The output views are C-contiguous (their leading axis has length 1), so the rollout writes through.
         self._rollout.rollout(
             [m],
             [d],
@@ -490,13 +642,9 @@ class EndoscopePhysics(_SensorReadings):
             skip_checks=True,
             nstep=n,
             initial_warmstart=d.qacc_warmstart[None].copy(),
-            state=states,
+            state=None if states is None else states[:, first:],
             sensordata=sensordata,
         )
-        # Bring kinematics, contacts and sensors up to the integrated state: observations are current,
-        # and a restored snapshot (which recomputes them) continues exactly like an uninterrupted run.
-        mujoco.mj_forward(m, d)
-        return sensordata[0]
 
     def _check_stable(self) -> bool:
         """False (with ``unstable_reason`` set) after a MuJoCo warning or with a non-finite state."""
@@ -506,7 +654,7 @@ class EndoscopePhysics(_SensorReadings):
             names = ", ".join(mujoco.mjtWarning(int(i)).name for i in raised)
             self.unstable_reason = f"MuJoCo warning {names} at t={d.time:.3f}s"
             return False
-        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+        if not _all_finite(d.qpos, d.qvel):
             self.unstable_reason = f"non-finite state at t={d.time:.3f}s"
             return False
         return True
@@ -533,6 +681,46 @@ class EndoscopePhysics(_SensorReadings):
     def wall_positions_m(self) -> np.ndarray:
         """Radial displacement of every wall patch (m, inward positive)."""
         return self.data.qpos[self.wall_qpos].copy()
+
+
+_MAXVAL_SQ = mujoco.mjMAXVAL * mujoco.mjMAXVAL
+
+
+def _within_bounds(x: np.ndarray) -> bool:
+    """Every entry finite and within +-mjMAXVAL (MuJoCo's ``mju_isBad`` false), as ``mj_checkPos`` asks.
+
+    ``x @ x <= mjMAXVAL**2`` implies it (and fails on NaN) at a fraction of an elementwise check's cost; only
+    a vector that fails it is checked entry by entry.
+    """
+    return float(x @ x) <= _MAXVAL_SQ or bool(np.abs(x).max() <= mujoco.mjMAXVAL)
+
+
+def _all_finite(qpos: np.ndarray, qvel: np.ndarray) -> bool:
+    """``np.isfinite(x).all()`` for both: a finite ``x @ x`` implies it (NaN and inf propagate), and only an
+    array whose square sum is not finite (non-finite, or overflowing) is checked entry by entry."""
+    return (math.isfinite(float(qpos @ qpos)) or bool(np.isfinite(qpos).all())) and (
+        math.isfinite(float(qvel @ qvel)) or bool(np.isfinite(qvel).all())
+    )
+
+
+@dataclass(frozen=True)
+class _ControlColumns:
+    """Where a control row (``mj_stateSize(model, control_spec)``) holds what ``_plan_controls`` writes."""
+
+    nu: int
+    servos: slice | np.ndarray
+    """The servo actuators' columns among ``ctrl``'s (a slice where they are contiguous, as in every model)."""
+    wall_loads: slice
+    """The wall patches' ``qfrc_applied`` columns (their dofs are one block)."""
+    has_xfrc: bool
+
+
+def _as_slice(ids: np.ndarray) -> slice | np.ndarray:
+    """``ids`` as a slice where they are consecutive (basic indexing: no fancy-index copy), else as they are."""
+    first = int(ids[0])
+    if np.array_equal(ids, np.arange(first, first + len(ids))):
+        return slice(first, first + len(ids))
+    return ids
 
 
 def _path_length_mm(tips: np.ndarray) -> float:
