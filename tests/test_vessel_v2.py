@@ -127,3 +127,60 @@ def test_same_seed_same_episode():
         runs.append(np.array(trace))
         env.close()
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+# ---------------------------------------------------------------- the route the model-based controllers follow
+def test_the_route_runs_inside_the_lumen_from_the_inlet_into_the_targets_branch():
+    base = gym.make(ENV).unwrapped
+    base.reset(seed=0)
+    anatomy = base.physics.anatomy
+    for idx, branch in enumerate(base.target_branches):
+        base._select_target(idx)
+        route = base.target_route_mm
+        assert route is not None and route is base.target_route_mm  # built once per target
+        assert min(anatomy.lumen_depth_mm(p) for p in route) > 0.9 * anatomy.cfg.branch_radius_mm
+        assert np.linalg.norm(np.diff(route, axis=0), axis=1).max() < 6.0
+        assert anatomy.branch_of(route[-1]) == branch
+        # it ends on the target's arc along its iliac, the target lying on the wall beside it
+        arc = anatomy.branch_arc_mm(base.target_positions_mm[idx], branch)
+        assert anatomy.branch_arc_mm(route[-1], branch) == pytest.approx(arc, abs=1e-6)
+    for other in ("JEDP/Stomach-v2", "JEDP/Vessel-v1"):  # no route where a straight line is the way (or was)
+        e = gym.make(other).unwrapped
+        e.reset(seed=0)
+        assert e.target_route_mm is None
+
+
+def test_backtracking_starts_past_the_carina_in_the_other_iliac():
+    anatomy = gym.make(ENV).unwrapped.physics.anatomy
+    apex = anatomy.cfg.branch_radius_mm / np.tan(anatomy.half_angle)
+    parting = anatomy.to_world_mm(anatomy.branch_origin_mm)
+    for branch, other in (("lower", "upper"), ("upper", "lower")):
+        deep_other = anatomy.branch_centerline_mm(other, apex + 20.0)
+        np.testing.assert_allclose(anatomy.backtrack_mm(deep_other, branch), parting)
+        assert anatomy.backtrack_mm(anatomy.branch_centerline_mm(other, apex - 5.0), branch) is None  # the funnel
+        assert anatomy.backtrack_mm(anatomy.branch_centerline_mm(branch, apex + 20.0), branch) is None
+        assert anatomy.backtrack_mm(anatomy.trunk_section(40.0)[0], branch) is None
+
+
+def test_the_jacobian_controller_backs_out_of_the_wrong_iliac():
+    """An episode the straight-line controller lost (start 13, a lower target: it went up the upper iliac and
+    kept inserting): steering along the route, the controller enters the upper iliac, backs out, and reaches
+    the target in the lower one."""
+    from jedp.controllers import make_controller
+
+    env = gym.make(ENV)
+    base = env.unwrapped
+    anatomy = base.physics.anatomy
+    policy = make_controller("jacobian", env)
+    obs, info = env.reset(seed=0, options={"target_index": 3})
+    assert base.target_branches[3] == "lower" and info["start_index"] == 13
+    policy.reset()
+    backed_out = False
+    for _ in range(gym.spec(ENV).max_episode_steps):
+        backed_out |= anatomy.backtrack_mm(base.read_tip_mm(), "lower") is not None
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        if terminated or truncated:
+            break
+    assert info["is_success"], info["distance_mm"]
+    assert anatomy.branch_of(info["tip_mm"]) == "lower"
+    assert backed_out, "the episode never needed to back out (the case no longer tests it)"

@@ -30,26 +30,23 @@ closed an episode cannot leave the vessel, so none ends as "left the vessel"; th
 end an episode outside the lumen anyway (``benchmarks/results/vessel_v2_calibration.md``).
 
 **Measured** (``python benchmarks/vessel_v2_calibration.py``: the ``jacobian`` controller, 200 episodes over both
-lists): a passive link on the vessel's wall at the end of 77 % of its steps (52 % of its successful episodes'
-steps; Vessel-v1: 40 %); no unstable episode and no tip outside the lumen in 200; NS median 20 (p90 32),
-navigation time 5.0 s. **SR 83 % in the upper iliac but 55 % in the lower**, against the v2 issue's >= 80 % in
-each: the controller enters the wrong iliac from the aorta and, a resolved-rate controller, cannot back out. Which
-branch it enters leans on the start: from the 8 starts whose bend pull has a C2 (+z) part (0.07-0.94 mm) it
-reaches the lower iliac in 17 of 58 episodes, from the other 8 in 38 of 42 (the upper: 40 / 50 and 43 / 50); but
-starts bent only out of the bifurcation plane (C1 / C3) do no better (lower 60 %, upper 77 %, 60 episodes). Also
-tried (30 episodes each on list A): straight starts 67 %, starts at 10-30 mm 67 %, v1's 60 ms clock 63 %, the
-resolved-rate error capped at 10 / 25 mm per decision 57 / 73 %. The same harness on Vessel-v1 gives 63 % (its
-committed 90 % came from 20 episodes; the v1 study's controllers reached ~69 % there). The non-oracle
-``jacobian-physical`` (physical probes inside the decision, collisions on) reaches the lower iliac in 88 % and the
-upper in 74 % (``vessel_v2_calibration_physical.md``): neither controller reaches 80 % in both branches.
-Deeper, barely bent starts (``--start-depth-mm LO HI --start-bend-mm 0.5``, 100 episodes each on the shipped
-targets, ``vessel_v2_starts_*.md``) move the balance but do not close it: 40-50 mm, every start still in the
-aorta, lower 66 % / upper 86 %; 40-55 mm lower 74 % / upper 90 %, but two of its 16 starts already lie in an
-iliac (not "in the parent vessel"; with targets regenerated from those starts it gave 83 / 81 % over 200).
+lists, 2026-12-25): **SR 100 % in the lower iliac and 99 % in the upper** within the 72-decision limit (100 %
+within 160), NS median 21 (p90 32), navigation time 5.25 s, no unstable episode and no tip outside the lumen;
+a passive link on the vessel's wall at the end of **49 %** of its steps (Vessel-v1: 40 %), against the v2
+issue's >= 50 %. The controller steers along the lumen (``route_mm``, ``backtrack_mm``: the aorta's and the
+target iliac's centrelines, and the parting point while the tip is past the carina in the other iliac). Aimed
+straight at the target (before 2026-12-25) it reached 83 % upper but 55 % lower: a straight line to a target in
+the other iliac is a local minimum (in the wrong iliac, going deeper first brings the tip closer), so it entered
+the wrong branch and never backed out; its 77 % of steps on the wall counted those episodes wedged in the wrong
+iliac for 160 decisions (52 % over its successes' steps). The non-oracle ``jacobian-physical`` (physical probes
+inside the decision, collisions on) on the same route: lower 100 %, upper 94 % within the limit, NS median 38,
+37 % of its steps with a passive link on the wall (``vessel_v2_calibration_physical.md``). What was tried
+before the route (start depths and bends, clocks, error caps) is in ``docs/anatomies.md``.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -119,6 +116,34 @@ class VesselV2(VesselV1):
                 rgba=[0.7, 0.2, 0.2, 0.5],
             )
             self._wall_contact(geom)
+
+    def route_mm(self, target_mm: np.ndarray, branch: str | None) -> np.ndarray | None:
+        """The aorta's centreline from the inlet to where the iliac centrelines meet, then the target's
+        iliac's centreline to the target's arc along it (world points, about 2 mm apart)."""
+        if branch not in self.branch_dirs:
+            return None
+        step = 2.0
+        trunk_u = np.arange(0.0, self.branch_origin_u_mm, step)
+        # The aorta's section centres run into the funnel's -y side (``trunk_section``); the iliac's axis starts
+        # from its own origin, so the route joins them where the aorta's part ends.
+        trunk = np.array([self.trunk_section(float(u))[0] for u in trunk_u])
+        arc = float(np.clip(self.branch_arc_mm(target_mm, branch), 0.0, self.cfg.branch_length_mm))
+        branch_s = np.append(np.arange(0.0, arc, step), arc)
+        iliac = self.branch_origin_mm + branch_s[:, None] * self.branch_dirs[branch]
+        return self.to_world_mm(np.concatenate([trunk, iliac]))
+
+    def backtrack_mm(self, tip_mm: np.ndarray, branch: str | None) -> np.ndarray | None:
+        """The iliacs' parting point (where their centrelines meet) while the tip lies in the other iliac past
+        the carina's apex: from there only backing out leads to ``branch``."""
+        if branch not in self.branch_dirs:
+            return None
+        q = self.to_design_mm(tip_mm)
+        other = next(b for b in self.branch_dirs if b != branch)
+        apex_arc = self.cfg.branch_radius_mm / math.tan(self.half_angle)  # the carina apex along an iliac
+        past_apex = float((q - self.branch_origin_mm) @ self.branch_dirs[other]) > apex_arc
+        if past_apex and self._branch_depth_mm(q, other) > self._branch_depth_mm(q, branch):
+            return self.to_world_mm(self.branch_origin_mm)
+        return None
 
     @property
     def green_zones(self) -> tuple[GreenZone, ...]:

@@ -1,4 +1,4 @@
-"""Resolved-rate control on an estimated tip Jacobian: ``a = gain * pinv(J^T) (target - tip)``.
+"""Resolved-rate control on an estimated tip Jacobian: ``a = gain * pinv(J^T) (goal - tip)``.
 
 ``jacobian`` re-estimates J before every step from snapshot probes (an oracle: the probes are rewound,
 so estimating costs no motion) with ridge 0 and the tip features: what the Jacobian alone buys without
@@ -28,6 +28,9 @@ from jedp.jacobian.estimator import DEFAULT_DELTA, RESOLVED_RATE_GAIN
 #: one's 0.81 / 0.63 at 0.2 (at 0.3 its multi-DOF moves lose it: 0.76 / 0.60).
 LOOP_PROBE = 0.3
 MULTIPLEXED_PROBE = 0.2
+#: How far ahead along a branching lumen's route the resolved-rate step aims (mm): about an iliac's diameter
+#: (Vessel-v2's 19 mm), so the goal turns into the target's branch while the tip is still in the aorta.
+ROUTE_LOOKAHEAD_MM = 20.0
 
 
 class _ResolvedRate(Controller):
@@ -45,7 +48,14 @@ class _ResolvedRate(Controller):
     an action in the env's Box [-0.4, 0.4]^5. The probes use ``JacobianExploration`` with ``features="tip"``
     and ridge 0, in the subclass's ``mode``.
 
+    ## Goal
+    The error is ``goal - tip``: the target itself, except in a branching lumen (an anatomy with a route,
+    ``EndoscopeEnv.target_route_mm``: Vessel-v2), where the goal is ``ROUTE_LOOKAHEAD_MM`` ahead along the
+    lumen's centreline to the target, and the branches' parting point while the tip is past the carina in the
+    other branch (``goal_mm``). The learners get no route: their observation is the paper's.
+
     ## Version history
+    - v3: the route in branching lumens (Vessel-v2 only; every other env's goal is the target, as before).
     - v2: ``jacobian-multiplexed`` and ``jacobian-loop`` (realizable probings of 0.2 and 0.3); the tip from the
       sensor.
     - v1: ``jacobian-physical`` added (physical probes, the non-oracle version).
@@ -72,8 +82,36 @@ class _ResolvedRate(Controller):
         return estimate_jacobian(self.probe.d_actions, d_obs, self.ridge) if ok else None
 
     def step_toward_target(self, jac: np.ndarray) -> np.ndarray:
-        err = self.base.target_mm - self.base.read_tip_mm()  # the tip sensor's reading (noisy where it is)
+        tip = self.base.read_tip_mm()  # the tip sensor's reading (noisy where it is)
+        err = self.goal_mm(tip) - tip
         return resolved_rate_action(jac, err, self.gain).astype(np.float32)
+
+    def goal_mm(self, tip_mm: np.ndarray) -> np.ndarray:
+        """Where this step steers: the target, or in a branching lumen (``EndoscopeEnv.target_route_mm``) the
+        point ``ROUTE_LOOKAHEAD_MM`` along the route past the route point nearest the tip, until the target is
+        that close along it. Steering straight at a target in the other branch is a local minimum: in the
+        wrong iliac, going deeper first brings the tip closer to the target, so a resolved-rate step never
+        backs out; along the route the error points into the right branch, and from inside the wrong one
+        (``Anatomy.backtrack_mm``) back to where the branches part."""
+        target = self.base.target_mm
+        route = self.base.target_route_mm
+        if route is None:
+            return target
+        back = self.base.physics.anatomy.backtrack_mm(tip_mm, self.base.target_branches[self.base.target_index])
+        if back is not None:  # in the other branch past the carina: back out to where the branches part
+            return back
+        arc = self._route_arc(route)
+        i = int(np.argmin(((route - tip_mm) ** 2).sum(axis=1)))
+        j = int(np.searchsorted(arc, arc[i] + ROUTE_LOOKAHEAD_MM))
+        return target if j >= len(route) else route[j]
+
+    def _route_arc(self, route: np.ndarray) -> np.ndarray:
+        """Arc length along ``route`` at each of its points (mm; cached per route)."""
+        cached = getattr(self, "_arc", None)
+        if cached is None or cached[0] is not route:
+            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(route, axis=0), axis=1))])
+            self._arc = cached = (route, arc)
+        return cached[1]
 
 
 @register_controller("jacobian")

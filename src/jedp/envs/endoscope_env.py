@@ -286,6 +286,17 @@ class EndoscopeEnv(gym.Env):
         """Where the target is now (a target on the wall moves with its patch)."""
         return self._target
 
+    @property
+    def target_route_mm(self) -> np.ndarray | None:
+        """The lumen's centreline from the entry to the current target (``Anatomy.route_mm``: mm, ~2 mm apart),
+        or None where the anatomy has no branches to choose between. For model-based controllers (the map a
+        real navigation plans on); the observation does not contain it."""
+        routes = self.__dict__.setdefault("_routes", {})  # per target index (an env pickled before has none)
+        idx = self.target_index
+        if idx not in routes:
+            routes[idx] = self.physics.anatomy.route_mm(self.target_positions_mm[idx], self.target_branches[idx])
+        return routes[idx]
+
     def _patch_anchor(self, joint: str | None) -> tuple[int, np.ndarray] | None:
         if joint is None:
             return None

@@ -108,6 +108,17 @@ class Anatomy(ABC):
         """Branch label of a point (None for anatomies without branches)."""
         return None
 
+    def route_mm(self, target_mm: np.ndarray, branch: str | None) -> np.ndarray | None:
+        """The lumen's centreline from the entry to a target (world points, mm, ~2 mm apart), for a
+        model-based controller that steers along the lumen (the preoperative map a real navigation has);
+        None where a straight line to the target is the route (no branches to choose between)."""
+        return None
+
+    def backtrack_mm(self, tip_mm: np.ndarray, branch: str | None) -> np.ndarray | None:
+        """Where a tip that has gone into a branch other than ``branch`` must first return to (world, mm): the
+        point where the branches part. None while the tip is not past the parting in another branch."""
+        return None
+
     def add_green_zone_sites(self, spec: mujoco.MjSpec, alpha: float) -> None:
         """Translucent spheres showing the green zones (site group 3: drawn by the env's renderer only)."""
         for i, zone in enumerate(self.green_zones):
