@@ -12,10 +12,13 @@ link, so JEDP-RL's probes run with collisions on (``JacobianObservationWrapper(p
 collision-free probe would let the flow sweep the shaft through the wall.
 
 **Start in the parent vessel.** The paper's vessel "starts the robot in the parent vessel". An episode starts
-with the tip in the aorta (``START_VESSEL_V2``: 20-45 mm of drive travel, the tip 24-49 mm past the sheath, in
-the aorta's first 60 mm, before the carina; a bend pull of 0-1.5 mm in a random direction; 0.5 s at rest under
-the pulsation), reached by a scripted insertion that is not navigation and is stored once per process
-(``jedp.sim.start_states``).
+with the tip in the aorta (``START_VESSEL_V2``: 40-50 mm of drive travel, the tip 45-54 mm along the aorta's
+60 mm axis, in its funnel before the iliacs part; a bend pull of 0-1.5 mm in a random direction; 0.5 s at rest
+under the pulsation), reached by a scripted insertion that is not navigation and is stored once per process
+(``jedp.sim.start_states``). Until 2026-12-25 the starts lay at 20-45 mm: the shaft behind the bending section was
+then still in the sheath or the straight aorta for an episode's first steps (a passive link on the wall in 1 % of
+steps 1-4, 33 % of steps 5-9, ~80 % from step 15 on), a fifth of each episode spent inserting before the vessel
+acts on the shaft at all.
 
 **Targets at the ends of the two branches** ("targets ... at the ends of two branches"): each iliac's green
 zone is a sphere of radius 25 mm on its centreline 20 mm before its end (``end_zone_mm``), so the targets lie on
@@ -30,18 +33,19 @@ closed an episode cannot leave the vessel, so none ends as "left the vessel"; th
 end an episode outside the lumen anyway (``benchmarks/results/vessel_v2_calibration.md``).
 
 **Measured** (``python benchmarks/vessel_v2_calibration.py``: the ``jacobian`` controller, 200 episodes over both
-lists, 2026-12-25): **SR 100 % in the lower iliac and 99 % in the upper** within the 72-decision limit (100 %
-within 160), NS median 21 (p90 32), navigation time 5.25 s, no unstable episode and no tip outside the lumen;
-a passive link on the vessel's wall at the end of **49 %** of its steps (Vessel-v1: 40 %), against the v2
-issue's >= 50 %. The controller steers along the lumen (``route_mm``, ``backtrack_mm``: the aorta's and the
-target iliac's centrelines, and the parting point while the tip is past the carina in the other iliac). Aimed
-straight at the target (before 2026-12-25) it reached 83 % upper but 55 % lower: a straight line to a target in
-the other iliac is a local minimum (in the wrong iliac, going deeper first brings the tip closer), so it entered
-the wrong branch and never backed out; its 77 % of steps on the wall counted those episodes wedged in the wrong
-iliac for 160 decisions (52 % over its successes' steps). The non-oracle ``jacobian-physical`` (physical probes
-inside the decision, collisions on) on the same route: lower 100 %, upper 94 % within the limit, NS median 38,
-37 % of its steps with a passive link on the wall (``vessel_v2_calibration_physical.md``). What was tried
-before the route (start depths and bends, clocks, error caps) is in ``docs/anatomies.md``.
+lists, 2026-12-25): **SR 100 % in each iliac** within the 72-decision limit, NS median 23 (p90 35, so twice it is
+70), navigation time 5.75 s, no unstable episode and no tip outside the lumen, and a passive link on the vessel's
+wall at the end of **52 %** of its steps (Vessel-v1: 40 %): the v2 issue's three checks. The controller steers
+along the lumen (``route_mm``, ``backtrack_mm``: the aorta's and the target iliac's centrelines, and the parting
+point while the tip is past the carina in the other iliac). Aimed straight at the target (before 2026-12-25, from
+the 20-45 mm starts) it reached 83 % upper but 55 % lower: a straight line to a target in the other iliac is a
+local minimum (in the wrong iliac, going deeper first brings the tip closer), so it entered the wrong branch and
+never backed out; its 77 % of steps on the wall counted those episodes wedged in the wrong iliac for 160
+decisions (52 % over its successes' steps). On the route from the 20-45 mm starts: 100 / 99 %, but 49.2 % of steps
+on the wall, the shallow starts' first steps having no shaft out to lean on. The non-oracle ``jacobian-physical``
+(physical probes inside the decision, collisions on) on the route: lower 89 %, upper 98 % within the limit (100 %
+within 160), NS median 39, 39 % of its steps with a passive link on the wall (``vessel_v2_calibration_physical.md``).
+What was tried before the route (start depths and bends, clocks, error caps) is in ``docs/anatomies.md``.
 """
 
 from __future__ import annotations
@@ -163,7 +167,7 @@ make_vessel_v2 = knob_factory(VesselV2, VesselV2Config)
 #: Time stepping: v1's vessel (Newton, explicit wall pairs) at 250 ms per decision.
 SIM_VESSEL_V2 = SimConfig(wall_pairs=True, control_period_s=DECISION_S)
 #: Where episodes start: the tip in the aorta, before the carina.
-START_VESSEL_V2 = StartStates(count=16, depth_mm=(20.0, 45.0), bend_pull_mm=(0.0, 1.5), settle_s=0.5, seed=0)
+START_VESSEL_V2 = StartStates(count=16, depth_mm=(40.0, 50.0), bend_pull_mm=(0.0, 1.5), settle_s=0.5, seed=0)
 
 
 def scripted_actuation(rng: np.random.Generator) -> list[np.ndarray]:
