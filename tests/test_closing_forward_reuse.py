@@ -9,6 +9,10 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -134,10 +138,6 @@ def test_bounds_and_finiteness_checks_match_the_elementwise_rules():
 
 def test_env_bound_benchmark_runs_and_checks_its_variants_agree(tmp_path):
     """``benchmarks/env_bound.py`` on one short episode: the table, with every variant's observations equal."""
-    import subprocess
-    import sys
-    from pathlib import Path
-
     root = Path(__file__).resolve().parents[1]
     out = tmp_path / "env_bound.md"
     args = ["--envs", "JEDP/Stomach-v0", "--episodes", "1", "--repeats", "1", "--max-steps", "20", "--out", str(out)]

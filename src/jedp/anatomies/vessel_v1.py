@@ -361,14 +361,23 @@ class VesselV1(Anatomy):
 
     def branch_arc_mm(self, p_mm: np.ndarray, label: str) -> float:
         """How far along an iliac's centreline (from where the centrelines meet) a world point lies (mm)."""
-        return float((self.to_design_mm(p_mm) - self.branch_origin_mm) @ self.branch_dirs[label])
+        return self._branch_arc(self.to_design_mm(p_mm), label)
+
+    def _branch_arc(self, q_mm: np.ndarray, label: str) -> float:
+        """``branch_arc_mm`` of a design point."""
+        return float((q_mm - self.branch_origin_mm) @ self.branch_dirs[label])
+
+    @property
+    def carina_apex_arc_mm(self) -> float:
+        """How far along either iliac's centreline the carina's apex lies (mm)."""
+        return self.cfg.branch_radius_mm / math.tan(self.half_angle)
 
     @property
     def carina_apex_mm(self) -> np.ndarray:
         """Where the two iliacs' medial walls meet, in the bifurcation plane (design coordinates)."""
         r, a = self.cfg.branch_radius_mm, self.half_angle
         lateral = -math.sin(a) * self.trunk_dir + math.cos(a) * _UP
-        return self._branch_point("upper", r / math.tan(a)) - r * lateral
+        return self._branch_point("upper", self.carina_apex_arc_mm) - r * lateral
 
     # ------------------------------------------------------------------ build
     def _wall_contact(self, geom: mujoco.MjsGeom) -> None:

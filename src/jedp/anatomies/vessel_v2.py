@@ -50,7 +50,6 @@ What was tried before the route (start depths and bends, clocks, error caps) is 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import mujoco
@@ -143,8 +142,7 @@ class VesselV2(VesselV1):
             return None
         q = self.to_design_mm(tip_mm)
         other = next(b for b in self.branch_dirs if b != branch)
-        apex_arc = self.cfg.branch_radius_mm / math.tan(self.half_angle)  # the carina apex along an iliac
-        past_apex = float((q - self.branch_origin_mm) @ self.branch_dirs[other]) > apex_arc
+        past_apex = self._branch_arc(q, other) > self.carina_apex_arc_mm
         if past_apex and self._branch_depth_mm(q, other) > self._branch_depth_mm(q, branch):
             return self.to_world_mm(self.branch_origin_mm)
         return None

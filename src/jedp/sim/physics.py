@@ -201,17 +201,15 @@ class EndoscopePhysics(_SensorReadings):
         self._rollout = mujoco.rollout.Rollout(nthread=0)
         self._control_spec = int(_CONTROLS_XFRC if anatomy.exerts_link_forces else _CONTROLS)
         self._ncontrol = mujoco.mj_stateSize(m, self._control_spec)
-        self._control_columns = self._make_control_columns()
         self._nstate = mujoco.mj_stateSize(m, _FULL)
         self._counts: dict[int, np.ndarray] = {}
         self._reach: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._offsets: dict[tuple[int, float], np.ndarray] = {}
         # No actuator activations, mocap bodies, user data or plugins: the physics state is (time, qpos, qvel).
         self._state_is_time_qpos_qvel = self._nstate == 1 + m.nq + m.nv
-        self._contact_sensor = slice(self._sens["contact"][0], self._sens["contact"][0] + self._sens["contact"][1])
-        self._lazy_acceleration_ok = self._only_acceleration_sensor_is_contact()
+        self._derive_model_layout()
         # Where the last closing mj_forward ran (``_forward``); None: the next substep runs a full mj_step.
-        self._forwarded: tuple[np.ndarray, np.ndarray, int, int] | None = None
+        self._forwarded: tuple[bytes, bytes, int, int] | None = None
         self._tip_sensor = slice(self._sens["tip_pos"][0], self._sens["tip_pos"][0] + 3)
         self.reset()
 
@@ -267,12 +265,7 @@ class EndoscopePhysics(_SensorReadings):
         self.__dict__.update(state)
         self.__dict__.setdefault("_offsets", {})  # pickled before the cache existed (older resume states)
         self.__dict__.setdefault("_reach", {})
-        if "_control_columns" not in state:  # pickled before it existed
-            self._control_columns = self._make_control_columns()
-        if "_lazy_acceleration_ok" not in state:
-            adr, dim = self._sens["contact"]
-            self._contact_sensor = slice(adr, adr + dim)
-            self._lazy_acceleration_ok = self._only_acceleration_sensor_is_contact()
+        self._derive_model_layout()  # a state pickled before these existed lacks them
         # An unpickled MjData need not carry the forward pass's intermediate results: the next substep recomputes.
         self._forwarded = None
         self._rollout = mujoco.rollout.Rollout(nthread=0)
@@ -286,14 +279,18 @@ class EndoscopePhysics(_SensorReadings):
         contact = m.sensor("contact").id
         return list(acc) == [contact] and not energy and m.nplugin == 0
 
-    def _make_control_columns(self) -> _ControlColumns:
+    def _derive_model_layout(self) -> None:
+        """What the hot path reads from the compiled model, derived once (at construction and unpickling)."""
         m = self.model
-        return _ControlColumns(
+        self._control_columns = _ControlColumns(
             nu=m.nu,
             servos=_as_slice(self._servo_actuators),
             wall_loads=slice(m.nu + self._wall_dofs.start, m.nu + self._wall_dofs.stop),
             has_xfrc=bool(self._control_spec & mujoco.mjtState.mjSTATE_XFRC_APPLIED),
         )
+        adr, dim = self._sens["contact"]
+        self._contact_sensor = slice(adr, adr + dim)
+        self._lazy_acceleration_ok = self._only_acceleration_sensor_is_contact()
 
     # ---------------------------------------------------------------- state
     def reset(self, time_offset_s: float = 0.0) -> None:
@@ -610,7 +607,6 @@ class EndoscopePhysics(_SensorReadings):
                 if states is not None:
                     states[0, 1:] = states[0, 0]
                 first = n
-        self._forwarded = None
         if first < n:
             self._rollout_from_here(controls[first:], n - first, sensordata[:, first:], states, first)
         # Bring kinematics, contacts and sensors up to the integrated state: observations are current,
