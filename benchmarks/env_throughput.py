@@ -73,8 +73,20 @@ def make_bench_env(spec: str) -> gym.Env:
         key, sep, value = item.partition("=")
         if not sep:
             raise SystemExit(f"--envs {spec!r}: expected ENV_ID@field=value,... (SimConfig fields)")
-        changes[key] = int(value) if value.lstrip("-").isdigit() else float(value)
+        changes[key] = _field_value(value)
     return gym.make(env_id, sim=replace(anatomy_of_env(env_id).sim_config(), **changes))
+
+
+def _field_value(text: str) -> bool | int | float | str:
+    """``true`` / ``false``, an int, a float, else the string itself (``jacobian=dense``)."""
+    if text.lower() in ("true", "false"):
+        return text.lower() == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
 
 
 @dataclass

@@ -55,6 +55,12 @@ CANDIDATES_V2 = {
     "pgs elliptic 6.25 ms, 15 iterations": replace(_PGS, timestep_s=0.00625, solver_iterations=15),
     "pgs elliptic 6.25 ms, tolerance 1e-6": replace(_PGS, timestep_s=0.00625, solver_tolerance=1e-6),
     "pgs elliptic 6.25 ms, tolerance 1e-5": replace(_PGS, timestep_s=0.00625, solver_tolerance=1e-5),
+    "pgs elliptic 6.25 ms, dense Jacobian": replace(_PGS, timestep_s=0.00625, jacobian="dense"),
+    "newton elliptic 6.25 ms, dense Jacobian": replace(_PGS, timestep_s=0.00625, solver="newton", jacobian="dense"),
+    "newton elliptic 8.33 ms, dense Jacobian": replace(_PGS, timestep_s=0.025 / 3, solver="newton", jacobian="dense"),
+    "newton pyramidal 6.25 ms, dense Jacobian": replace(
+        _PGS, timestep_s=0.00625, solver="newton", cone="pyramidal", jacobian="dense"
+    ),
     "pgs elliptic 8.33 ms": replace(_PGS, timestep_s=0.025 / 3),
     "pgs elliptic 8.33 ms, 15 iterations": replace(_PGS, timestep_s=0.025 / 3, solver_iterations=15),
     "pgs elliptic 8.33 ms, tolerance 1e-6": replace(_PGS, timestep_s=0.025 / 3, solver_tolerance=1e-6),

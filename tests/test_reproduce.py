@@ -305,23 +305,23 @@ def test_study_config_validates():
     assert StudyConfig(methods=("ppo", "framestack-ppo")).methods == ("ppo", "framestack-ppo")
 
 
-def test_the_default_study_runs_on_the_v1_anatomies(tmp_path):
-    """``jedp reproduce`` without ``--anatomies`` trains in Stomach-v1 and transfers to Vessel-v1.
+def test_the_default_study_runs_on_the_v2_anatomies(tmp_path):
+    """``jedp reproduce`` without ``--anatomies`` trains in Stomach-v2 and transfers to Vessel-v2.
 
-    PPO-RL only and without videos, to keep the suite short: JEDP-RL's v1 stages are ~4x slower. Its probes
-    on both v1 anatomies are tested in tests/test_ablations.py and tests/test_jacobian.py, and the v0 smoke
-    study above runs both methods through every stage, with the videos."""
-    cmd = [sys.executable, "-m", "jedp.cli.main", "reproduce", "--budget", "smoke", "--out", str(tmp_path / "v1")]
+    PPO-RL only and without videos, to keep the suite short. JEDP-RL's probes inside v2's decisions are tested
+    in tests/test_stomach_v2.py, and the v0 smoke study above runs both methods through every stage, with the
+    videos."""
+    cmd = [sys.executable, "-m", "jedp.cli.main", "reproduce", "--budget", "smoke", "--out", str(tmp_path / "v2")]
     cmd += ["--methods", "ppo"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1500, env=no_videos())
     assert proc.returncode == 0, proc.stderr[-4000:]
-    res = json.loads((tmp_path / "v1" / "results.json").read_text())
+    res = json.loads((tmp_path / "v2" / "results.json").read_text())
     assert (res["info"]["train_env"], res["info"]["transfer_env"]) == (TRAIN_ENV, TRANSFER_ENV)
-    assert (TRAIN_ENV, TRANSFER_ENV) == ("JEDP/Stomach-v1", "JEDP/Vessel-v1")
+    assert (TRAIN_ENV, TRANSFER_ENV) == ("JEDP/Stomach-v2", "JEDP/Vessel-v2")
     seed = res["seeds"][0]
     assert 0.0 <= seed["table1"]["ppo"]["SR"] <= 100.0 and seed["table1"]["ppo"]["AE"] > 0
     assert set(seed["vessel"]["ppo"]["finetuned_branch"]) >= {"upper", "lower"}
-    assert "JEDP/Stomach-v1" in (tmp_path / "v1" / "report.md").read_text()
+    assert "JEDP/Stomach-v2" in (tmp_path / "v2" / "report.md").read_text()
 
 
 def test_sigterm_in_an_evaluation_stops_cleanly_and_keeps_the_session(tmp_path):
@@ -413,3 +413,39 @@ def test_a_study_with_a_controller_reports_it_beside_the_methods(tmp_path):
     assert sum(" | controller `random` | " in line and not line.startswith("| controller") for line in lines) == (
         1 + len(TABLE2) + 1
     )
+
+
+def test_the_default_study_is_v2_and_its_quick_budget_is_resized_to_its_episodes():
+    import gymnasium as gym
+
+    from jedp.study import ANATOMY_SETS, BUDGETS
+
+    v2 = StudyConfig()
+    v1 = StudyConfig(train_env="JEDP/Stomach-v1", transfer_env="JEDP/Vessel-v1")
+    assert (v2.train_env, v2.transfer_env) == ANATOMY_SETS["v2"] == ("JEDP/Stomach-v2", "JEDP/Vessel-v2")
+    assert v1.steps == BUDGETS["quick"] and StudyConfig(budget="smoke").steps == BUDGETS["smoke"]
+    limit = {e: gym.spec(e).max_episode_steps for e in ("JEDP/Stomach-v1", "JEDP/Stomach-v2", "JEDP/Vessel-v2")}
+    rollout = 2 * 512  # PPO's n_envs x n_steps (ppo.yml)
+    # As many full-length episodes as v1's quick, in whole rollouts.
+    episodes_v1 = v1.steps.train_steps / limit["JEDP/Stomach-v1"]
+    assert v2.steps.train_steps % rollout == 0
+    assert 0 <= v2.steps.train_steps / limit["JEDP/Stomach-v2"] - episodes_v1 < rollout / limit["JEDP/Stomach-v2"]
+    assert v2.steps.finetune_steps % rollout == 0 and limit["JEDP/Vessel-v2"] == limit["JEDP/Stomach-v2"]
+    assert v2.steps.eval_steps == v1.steps.eval_steps == 10_000  # the paper's sequence
+    assert v2.steps.video_steps == limit["JEDP/Stomach-v2"]
+
+
+def test_a_folder_made_before_v2_became_the_default_resumes_on_its_own_anatomies(tmp_path):
+    """Without ``--anatomies`` a new folder gets v2, and an existing one the anatomies it was made with (the
+    committed v1 study resumes and re-renders as v1); a request is taken as given (the settings check refuses a
+    mismatch when the study starts)."""
+    from jedp.study.run import study_anatomies
+
+    assert study_anatomies(None, tmp_path / "new") == "v2"
+    v1 = tmp_path / "v1"
+    v1.mkdir()
+    settings = StudyConfig(train_env="JEDP/Stomach-v1", transfer_env="JEDP/Vessel-v1").settings()
+    (v1 / "state.json").write_text(json.dumps({"settings": settings}))
+    assert study_anatomies(None, v1) == "v1" and study_anatomies("v0", v1) == "v0"
+    committed = Path(__file__).resolve().parents[1] / "docs" / "study_v1"
+    assert study_anatomies(None, committed) == "v1"

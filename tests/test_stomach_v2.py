@@ -176,3 +176,30 @@ def test_a_restored_snapshot_restores_the_decision_clock():
     assert base.physics.data.time - t0 == pytest.approx(DECISION_S - 6 * PROBE_S, abs=1e-9)
     assert info["decision_s"] == pytest.approx(DECISION_S, abs=1e-9)
     env.close()
+
+
+def test_the_dense_jacobian_is_the_same_simulation_up_to_rounding():
+    """v2 steps on a dense constraint Jacobian (cheaper here): the sparse one gives the same motion, summed in
+    another order, so the two agree to far below a micrometre over a decision in contact."""
+    import dataclasses
+
+    import mujoco
+
+    from jedp.anatomies.registry import anatomy_of_env
+    from jedp.sim import SimConfig
+
+    sim = anatomy_of_env(ENV).sim_config()
+    assert sim.jacobian == "dense" and sim.solver == "newton" and not sim.wall_pairs
+    envs = [gym.make(ENV, sim=dataclasses.replace(sim, jacobian=j)).unwrapped for j in ("dense", "sparse")]
+    jac = mujoco.mjtJacobian
+    assert [e.physics.model.opt.jacobian for e in envs] == [jac.mjJAC_DENSE, jac.mjJAC_SPARSE]
+    tips = []
+    for e in envs:
+        e.reset(seed=1)
+        a = np.array([0.4, 0.0, 0.0, 0.0, 0.4], np.float32)  # bend into the body's wall while inserting
+        obs = [e.step(a)[0] for _ in range(3)]
+        assert obs[-1][14] > 0.5, "not in contact: the test checks nothing"
+        tips.append(np.array([o[:3] for o in obs]))
+    assert np.abs(tips[0] - tips[1]).max() < 1e-3  # mm
+    with pytest.raises(ValueError, match=r"SimConfig\.jacobian must be one of"):
+        SimConfig(jacobian="banded")

@@ -25,22 +25,24 @@ phase). Targets lie on the moving mucosa of v1's green zones (the J-bend and the
 tip of the start they were generated from (``TARGET_REACH_MM``). That band was chosen by measurement
 (``benchmarks/v2_reach_calibration.py``, ``benchmarks/results/v2_reach_calibration.md``) so that the
 ``jacobian`` controller's successful episodes take 20-40 decisions on median, the paper's 26-32.5 navigation
-steps: at v1's speeds it reaches targets 40-100 mm away in a median 9-14 decisions, 100-130 mm away in 21
-(90th percentile 36); on the shipped targetlist_B SR 98 %, NS median 20. The paper's targets lie about 20 mm
+steps: at v1's speeds it reaches targets 40-100 mm away in a median 9-15 decisions, 100-130 mm away in 21
+(90th percentile 34); on the shipped targetlist_B SR 98 %, NS median 22. The paper's targets lie about 20 mm
 from where its navigations start (trajectory lengths of 19.6 / 21.4 mm); at v1's drive speed even targets
 40-60 mm away take the controller only 9 decisions, so NS and TL cannot both match the paper's here: we match NS
 (the issue's criterion) and report TL beside the paper's, several times longer. **Episode limit**: 72 decisions
-(18 s), twice that 90th percentile.
+(18 s), about twice that 90th percentile.
 
-**Cost.** A v2 decision holds 4.2x v1's simulated time, so v2 steps at 6.25 ms (v1: 5 ms), the longest step
-``benchmarks/solver_accuracy.py`` keeps in v1's accuracy class on v2's contact states (tip error p90 1.07 mm
-after one decision and 2.74 mm after three, against 0.83 / 3.47 mm for v1's 5 ms; 8.33 ms: 1.10 / 5.40 mm). It
-keeps v1's 30 PGS iterations: 15 are as accurate and keep the Table II conditions acting
-(``condition_sensitivity_stomach_v2_15it.md``), but save little: 1.34x Stomach-v1 in contact against 1.27x
-at 30 on a quiet host (``env_throughput_v2_iterations.md``).
-Measured interleaved (``benchmarks/results/env_throughput_v2.md``): Stomach-v2 runs 1.28x Stomach-v1's simulated
-seconds per core-second in contact (median of 3 repeats) and 1.47x under random actions, short of the v2 issue's
-1.5x in contact.
+**Cost.** A v2 decision holds 4.2x v1's simulated time, so v2 makes a simulated second cheaper by its time
+stepping (``SIM_V2``), each choice measured on the same contact states as v1's setting
+(``benchmarks/v2_step_cost.py``, ``benchmarks/results/v2_step_cost.md``): a 6.25 ms step (1.23x), the longest
+``benchmarks/solver_accuracy.py`` keeps in v1's accuracy class (8.33 ms does not over three decisions); a dense
+constraint Jacobian (1.40x with it: ~30 constraint rows on 239 DOFs, where MuJoCo's sparse path, its default from
+60 DOFs, is slower); MuJoCo's broadphase instead of v1's 4,608 explicit robot-patch pairs (1.51x; the same
+simulation bit for bit, cheaper than the pairs' loop in MuJoCo 4.2); and Newton instead of PGS (1.58x, quartiles
+1.45-1.74, pooled over pressed, random-action and controller states; 1.43x on the ``jacobian`` controller's
+states alone). Tip error p90 against Newton at 1 ms (``solver_accuracy_stomach_v2.md``): 0.89 mm after one
+decision and 3.62 mm after three, against 0.78 / 3.04 mm for v1's setting and 0.96-1.06 / 5.2-5.4 mm at 8.33 ms.
+Iterations and tolerance save nothing here (one PGS iteration costs about as much as ten: the solve is its set-up).
 """
 
 from __future__ import annotations
@@ -70,10 +72,14 @@ class StomachV2(StomachV1):
 
 make_stomach_v2 = knob_factory(StomachV2, StomachV1Config)
 
-#: Time stepping: v1's PGS (30 iterations), elliptic cone and explicit wall pairs at 250 ms per decision, with a
-#: 6.25 ms step (4 per 25 ms probe, 40 per decision): cheaper per simulated second, its tip error in v1's accuracy
-#: class on v2's states (``benchmarks/results/solver_accuracy_stomach_v2.md``; see "Cost" above).
-SIM_V2 = replace(SIM_V1, control_period_s=DECISION_S, timestep_s=0.00625)
+#: Time stepping at 250 ms per decision: a 6.25 ms step (4 per 25 ms probe, 40 per decision), Newton on a dense
+#: constraint Jacobian (v1: PGS, sparse), v1's elliptic cone and 30 iterations, robot-patch contacts through
+#: MuJoCo's broadphase (the same simulation as v1's explicit pairs, cheaper in MuJoCo 4.2): cheaper per
+#: simulated second, its tip error in v1's accuracy class on v2's states
+#: (``benchmarks/results/solver_accuracy_stomach_v2.md``; see "Cost" above).
+SIM_V2 = replace(
+    SIM_V1, control_period_s=DECISION_S, timestep_s=0.00625, solver="newton", jacobian="dense", wall_pairs=False
+)
 #: Where episodes start (``jedp.sim.start_states``): in the stomach body, the shaft on the greater curvature.
 START_V2 = StartStates(count=16, depth_mm=(25.0, 45.0), bend_pull_mm=(0.0, 1.5), settle_s=0.5, seed=0)
 #: Least and greatest distance (mm) of a generated target from the start's tip.

@@ -285,8 +285,9 @@ def cmd_reproduce(args) -> int:
         return 2
 
     from jedp.controllers import CONTROLLERS
+    from jedp.study.run import study_anatomies
 
-    train_env, transfer_env = ANATOMY_SETS[args.anatomies]
+    train_env, transfer_env = ANATOMY_SETS[study_anatomies(args.anatomies, out)]
     names = args.methods or default_study_methods()
     methods = tuple(n for n in names if n not in CONTROLLERS)
     if not methods:
@@ -352,7 +353,8 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
     ),
     "reproduce": (
         "jedp reproduce --budget smoke --anatomies v0          # a few minutes: checks the pipeline",
-        "jedp reproduce --budget quick --seeds 5 --methods ppo jedp jacobian model-less --out reports/study_v1",
+        "jedp reproduce --budget quick --seeds 5 --methods ppo jedp jacobian model-less --out reports/study_v2",
+        "jedp reproduce --budget quick --seeds 5 --anatomies v1 --out reports/study_v1   # the v1 study",
         "jedp reproduce --executor ray --address HEAD:6379 --budget quick --seeds 7",
     ),
     "status": ("jedp status reports/study", "jedp status docs/study_v1 --seeds 1"),
@@ -504,16 +506,16 @@ def build_parser() -> argparse.ArgumentParser:
     e.set_defaults(fn=cmd_evaluate)
 
     from jedp.study.budgets import BUDGETS
-    from jedp.study.config import ANATOMY_SETS
+    from jedp.study.config import ANATOMY_SETS, DEFAULT_ANATOMIES
 
     rp = add("reproduce", EXAMPLES["reproduce"], help="run the whole study and write a report folder")
     rp.add_argument(
         "--budget",
         choices=list(BUDGETS),
         default="quick",
-        help="step counts: smoke (a few minutes, checks the pipeline), quick (about 3 h on v1 on 2 cores, "
-        "30 min on v0), "
-        "paper (the paper's)",
+        help="step counts: smoke (a few minutes, checks the pipeline), quick (80k training steps on v1, about "
+        "3 h on 2 cores; on v2 the same number of full-length episodes, 38,912 steps; 30 min on v0), paper (the "
+        "paper's)",
     )
     _number(
         rp,
@@ -548,8 +550,11 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument(
         "--anatomies",
         choices=list(ANATOMY_SETS),
-        default="v1",
-        help="v1: JEDP/Stomach-v1 and JEDP/Vessel-v1 (contact-rich); v0: JEDP/Stomach-v0 and JEDP/Vessel-v0",
+        default=None,
+        help=f"v2: JEDP/Stomach-v2 and JEDP/Vessel-v2 (the paper's 250 ms decisions and reach); v1: JEDP/Stomach-v1 "
+        "and JEDP/Vessel-v1 (60 ms decisions, the v1 study); v0: JEDP/Stomach-v0 and JEDP/Vessel-v0 (no wall "
+        f"contact). Default: a new folder {DEFAULT_ANATOMIES}, an existing --out folder the anatomies it was made "
+        "with",
     )
     rp.add_argument("--out", default="reports/study", help="report folder; given again, the study resumes")
     rp.add_argument(

@@ -32,6 +32,11 @@ _CONTROLS_XFRC = _CONTROLS | mujoco.mjtState.mjSTATE_XFRC_APPLIED
 
 _SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG, "pgs": mujoco.mjtSolver.mjSOL_PGS}
 _CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
+_JACOBIANS = {
+    "auto": mujoco.mjtJacobian.mjJAC_AUTO,
+    "dense": mujoco.mjtJacobian.mjJAC_DENSE,
+    "sparse": mujoco.mjtJacobian.mjJAC_SPARSE,
+}
 
 
 @dataclass(frozen=True)
@@ -58,12 +63,19 @@ class SimConfig:
     simulation bit for bit (``jedp.sim.walls.pair_patches_with_robot``), and cheaper where many patch bodies
     meet a long robot (the v1 anatomies turn it on; ``benchmarks/results/substep_profile.md``). The pairs'
     contact parameters are fixed at compile time: randomise ``model.pair_*``, not ``model.geom_*``."""
+    jacobian: str = "auto"
+    """Storage of the constraint Jacobian: ``auto`` (MuJoCo's default: sparse from 60 DOFs on), ``dense`` or
+    ``sparse``. The same equations, summed in another order (results move in the last bits). With a few dozen
+    constraint rows on a 239-DOF model, dense is cheaper per contact step (Stomach-v2;
+    ``benchmarks/results/env_throughput_v2.md``)."""
 
     def __post_init__(self) -> None:
         if self.solver not in _SOLVERS:
             raise ValueError(f"SimConfig.solver must be one of {sorted(_SOLVERS)}, got {self.solver!r}")
         if self.cone not in _CONES:
             raise ValueError(f"SimConfig.cone must be one of {sorted(_CONES)}, got {self.cone!r}")
+        if self.jacobian not in _JACOBIANS:
+            raise ValueError(f"SimConfig.jacobian must be one of {sorted(_JACOBIANS)}, got {self.jacobian!r}")
         if not (0 < self.timestep_s <= 0.01):
             raise ValueError(f"SimConfig.timestep_s must lie in (0, 0.01], got {self.timestep_s!r}")
         if not (self.control_period_s >= self.timestep_s):
@@ -225,6 +237,7 @@ class EndoscopePhysics(_SensorReadings):
         opt.solver = _SOLVERS[self.sim_cfg.solver]
         opt.cone = _CONES[self.sim_cfg.cone]
         opt.tolerance = self.sim_cfg.solver_tolerance
+        opt.jacobian = _JACOBIANS[self.sim_cfg.jacobian]
         spec.visual.global_.offwidth = 1920
         spec.visual.global_.offheight = 1080
         spec.visual.headlight.ambient = [0.35, 0.35, 0.35]

@@ -15,9 +15,9 @@
 This package never imports ``jedp.report``: the CLI runs the study, then writes the report.
 """
 
-from jedp.study.budgets import BUDGETS, Budget
+from jedp.study.budgets import ANATOMY_BUDGETS, BUDGETS, Budget, study_budget
 from jedp.study.conditions import TABLE1, TABLE2, Condition
-from jedp.study.config import ANATOMY_SETS, TRAIN_ENV, TRANSFER_ENV, V0_ENVS, StudyConfig
+from jedp.study.config import ANATOMY_SETS, TRAIN_ENV, TRANSFER_ENV, V0_ENVS, V1_ENVS, V2_ENVS, StudyConfig
 from jedp.study.executor import Executor, LocalExecutor, dependency_order
 from jedp.study.grid import build_grid, steps_trained
 from jedp.study.progress import KILL_AT_STEP_ENV, KILL_SIGNAL_ENV, KILL_WORKER_ENV, Progress
@@ -28,6 +28,7 @@ from jedp.study.stages import EVALUATE, FINETUNE, KINDS, TRAIN, Stage
 from jedp.study.state import Study
 
 __all__ = [
+    "ANATOMY_BUDGETS",
     "ANATOMY_SETS",
     "BUDGETS",
     "EVALUATE",
@@ -42,6 +43,8 @@ __all__ = [
     "TRAIN_ENV",
     "TRANSFER_ENV",
     "V0_ENVS",
+    "V1_ENVS",
+    "V2_ENVS",
     "Budget",
     "Condition",
     "Executor",
@@ -56,6 +59,7 @@ __all__ = [
     "dependency_order",
     "run_study",
     "steps_trained",
+    "study_budget",
     "study_info",
     "study_session",
 ]

@@ -10,15 +10,24 @@ from jedp.controllers import CONTROLLERS
 from jedp.methods import METHODS, get_method
 from jedp.methods.registry import default_study_methods
 from jedp.runs.config import DEFAULT_ROLLOUT, LEGACY_ROLLOUT, ROLLOUTS, supports_async
-from jedp.study.budgets import BUDGETS, Budget
+from jedp.study.budgets import BUDGETS, Budget, study_budget
 
-TRAIN_ENV = "JEDP/Stomach-v1"
-"""Default training anatomy: training, Fig. 3, Tables I and II (v1: the shaft leans on the wall)."""
-TRANSFER_ENV = "JEDP/Vessel-v1"
-"""Default unseen anatomy: zero-shot evaluation, fine-tuning and Fig. 5."""
+TRAIN_ENV = "JEDP/Stomach-v2"
+"""Default training anatomy: training, Fig. 3, Tables I and II (v2: the paper's 250 ms decisions and reach, the
+shaft on the wall)."""
+TRANSFER_ENV = "JEDP/Vessel-v2"
+"""Default unseen anatomy: zero-shot evaluation, fine-tuning and Fig. 5 (v2: started in the aorta, targets at
+the closed iliac ends)."""
+V2_ENVS = (TRAIN_ENV, TRANSFER_ENV)
+"""The v2 study's anatomies (``jedp reproduce --anatomies v2``, the default)."""
 V0_ENVS = ("JEDP/Stomach-v0", "JEDP/Vessel-v0")
 """The v0 study's anatomies (``jedp reproduce --anatomies v0``): no wall contact; fast, for the pipeline's tests."""
-ANATOMY_SETS = {"v1": (TRAIN_ENV, TRANSFER_ENV), "v0": V0_ENVS}
+V1_ENVS = ("JEDP/Stomach-v1", "JEDP/Vessel-v1")
+"""The v1 study's anatomies (``jedp reproduce --anatomies v1``, ``docs/study_v1``): 60 ms decisions, episodes
+from the cardia."""
+DEFAULT_ANATOMIES = "v2"
+"""``jedp reproduce``'s default ``--anatomies``."""
+ANATOMY_SETS = {"v2": V2_ENVS, "v1": V1_ENVS, "v0": V0_ENVS}
 """``jedp reproduce --anatomies KEY``: (training env, transfer env)."""
 
 
@@ -81,7 +90,7 @@ class StudyConfig:
 
     @property
     def steps(self) -> Budget:
-        return BUDGETS[self.budget]
+        return study_budget(self.budget, self.train_env)
 
     @classmethod
     def from_settings(cls, settings: Mapping[str, Any]) -> StudyConfig:

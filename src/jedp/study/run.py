@@ -25,7 +25,7 @@ from typing import Any
 from jedp.runs.config import DEFAULT_ROLLOUT, LEGACY_ROLLOUT
 from jedp.runs.machine import machine_info
 from jedp.study.conditions import TABLE1, TABLE2
-from jedp.study.config import StudyConfig
+from jedp.study.config import ANATOMY_SETS, DEFAULT_ANATOMIES, StudyConfig
 from jedp.study.executor import Executor, LocalExecutor
 from jedp.study.grid import build_grid
 from jedp.study.progress import Progress
@@ -49,6 +49,22 @@ def study_rollout(requested: str | None, out: str | Path) -> str:
     if requested is not None and made_with is not None and requested != made_with:
         raise ValueError(f"{out} holds a study made with --rollout {made_with}; use another --out for {requested}")
     return requested or made_with or DEFAULT_ROLLOUT
+
+
+def study_anatomies(requested: str | None, out: str | Path) -> str:
+    """The ``ANATOMY_SETS`` key a study in ``out`` runs on: the requested one, else the one the folder was made
+    with (a v1 folder from before v2 became the default resumes as v1), else ``DEFAULT_ANATOMIES``. A request
+    that differs from the folder's is refused by the settings check when the study starts."""
+    if requested is not None:
+        return requested
+    path = Path(out) / "state.json"
+    prev = read_state_file(path).get("settings") if path.exists() else None
+    if prev:
+        envs = (prev.get("train_env"), prev.get("transfer_env"))
+        for key, pair in ANATOMY_SETS.items():
+            if tuple(pair) == envs:
+                return key
+    return DEFAULT_ANATOMIES
 
 
 def for_folder(config: StudyConfig, out: str | Path) -> StudyConfig:
