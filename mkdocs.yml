@@ -19,6 +19,7 @@ nav:
       - 5-seed v1 study: study_v1/README.md
       - 5-seed v1 report: study_v1/report.md
       - 1-seed v1 report: quick_report_v1/report.md
+      - 1-seed v2 report (the main job): quick_report_v2/report.md
       - v0 report: quick_report_v0/report.md
       - v0 async quick study: quick_v0_async/README.md
 # The study folders' data (run folders, evaluations, state) are not pages; their reports and figures are.

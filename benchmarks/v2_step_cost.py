@@ -27,6 +27,7 @@ Run: ``python benchmarks/v2_step_cost.py --states 24 --repeats 5 --out benchmark
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -139,7 +140,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out", type=Path, default=None)
     args = p.parse_args(argv)
     t_start = time.time()
-    load0 = " ".join(f"{x:.2f}" for x in __import__("os").getloadavg())
+    load0 = " ".join(f"{x:.2f}" for x in os.getloadavg())
     sources = {
         "press, v1": press_states(V1, args.states, args.seed),
         "press, v2": press_states(V2, args.states, args.seed),

@@ -66,8 +66,8 @@ class SimConfig:
     jacobian: str = "auto"
     """Storage of the constraint Jacobian: ``auto`` (MuJoCo's default: sparse from 60 DOFs on), ``dense`` or
     ``sparse``. The same equations, summed in another order (results move in the last bits). With a few dozen
-    constraint rows on a 239-DOF model, dense is cheaper per contact step (Stomach-v2;
-    ``benchmarks/results/env_throughput_v2.md``)."""
+    constraint rows on a 239-DOF model, dense is cheaper per contact step (Stomach-v2 uses it;
+    ``benchmarks/results/v2_step_cost.md``)."""
 
     def __post_init__(self) -> None:
         if self.solver not in _SOLVERS:
