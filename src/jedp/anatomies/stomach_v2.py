@@ -42,7 +42,7 @@ simulation bit for bit, cheaper than the pairs' loop in MuJoCo 4.2); and Newton 
 1.45-1.74, pooled over pressed, random-action and controller states; 1.43x on the ``jacobian`` controller's
 states alone). Tip error p90 against Newton at 1 ms (``solver_accuracy_stomach_v2.md``): 0.89 mm after one
 decision and 3.62 mm after three, against 0.78 / 3.04 mm for v1's setting and 0.96-1.06 / 5.2-5.4 mm at 8.33 ms.
-Iterations and tolerance save nothing here (one PGS iteration costs about as much as ten: the solve is its set-up).
+Fewer PGS iterations save ~5 % (``env_throughput_v2_iterations.md``): the solve's cost is mostly its set-up.
 """
 
 from __future__ import annotations
