@@ -309,6 +309,14 @@ def drive_into_wall(
     raise RuntimeError(f"{env_id}: no wall contact within {max_steps} steps")
 
 
+def jiggle_action(env: gym.Env, pose_mm: np.ndarray, noise: np.ndarray) -> np.ndarray:
+    """The action that pulls the command halfway back to ``pose_mm``, plus ``noise``, within the action limit:
+    held near a wall-contact pose, the robot jiggles against the wall instead of random-walking away."""
+    u = env.unwrapped
+    a = 0.5 * (pose_mm - u.physics.actuation_mm) / u.action_gains_mm + noise
+    return np.clip(a, -ACTION_LIMIT, ACTION_LIMIT).astype(np.float32)
+
+
 def run_contact(env: gym.Env, pose_mm: np.ndarray, snapshot, n: int, seed: int) -> tuple[float, int]:
     """From the wall-contact ``snapshot``, ``n`` small random actions around the pose; (wall_s, contacts).
 
@@ -318,14 +326,11 @@ def run_contact(env: gym.Env, pose_mm: np.ndarray, snapshot, n: int, seed: int) 
     u = env.unwrapped
     u.restore_state(snapshot)
     noise = np.random.default_rng(seed).uniform(-0.05, 0.05, (n, 5))
-    gains = u.action_gains_mm
-    phys = u.physics
     contacts = 0
     clock = time.perf_counter
     t0 = clock()
     for i in range(n):
-        a = np.clip(0.5 * (pose_mm - phys.actuation_mm) / gains + noise[i], -ACTION_LIMIT, ACTION_LIMIT)
-        obs, *_ = u.step(a.astype(np.float32))
+        obs, *_ = u.step(jiggle_action(env, pose_mm, noise[i]))
         contacts += obs[14] > 0.5
     return clock() - t0, int(contacts)
 

@@ -44,7 +44,7 @@ from jedp.anatomies.registry import anatomy_of_env
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 # (env_throughput imports jedp, which registers the envs.)
-from env_throughput import ACTION_LIMIT, CONTACT_CABLE, drive_into_wall, run_random
+from env_throughput import ACTION_LIMIT, CONTACT_CABLE, drive_into_wall, jiggle_action, run_random
 
 RESULTS = Path(__file__).resolve().parent / "results" / "substep_profile.md"
 ENVS = ("JEDP/Stomach-v0", "JEDP/Stomach-v1")
@@ -77,8 +77,7 @@ def contact_states(env_id: str, n_states: int, seed: int) -> tuple[gym.Env, list
     m, d = u.physics.model, u.physics.data
     states = []
     for i in range(5 * n_states):
-        a = 0.5 * (pose - u.physics.actuation_mm) / u.action_gains_mm + rng.uniform(-0.05, 0.05, 5)
-        u.step(np.clip(a, -ACTION_LIMIT, ACTION_LIMIT).astype(np.float32))
+        u.step(jiggle_action(env, pose, rng.uniform(-0.05, 0.05, 5)))
         if i % 5 == 4:
             s = np.empty(mujoco.mj_stateSize(m, FULL))
             mujoco.mj_getState(m, d, s, FULL)

@@ -9,7 +9,7 @@ Jacobian, explicit pairs) and with each candidate's, back to back, in alternatin
 times is the ratio of simulated seconds per core-second on that state; host drift (+-30 % on this VM between
 runs) cancels within a pair.
 
-States (every one with the robot on the wall, saved with ``mjSTATE_INTEGRATION``):
+States (every one in contact, with the wall's patches or the entry guide; saved with ``mjSTATE_INTEGRATION``):
 
 - ``press, v1``: ``env_throughput.py``'s Stomach-v1 ``contact`` case (pull a cable, touch the wall at the
   cardia, jiggle against it);
@@ -40,7 +40,7 @@ import mujoco
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from env_throughput import ACTION_LIMIT, CONTACT_CABLE, drive_into_wall, machine_description
+from env_throughput import ACTION_LIMIT, CONTACT_CABLE, drive_into_wall, jiggle_action, machine_description
 from jedp.anatomies.registry import anatomy_of_env
 from jedp.controllers import make_controller
 
@@ -70,7 +70,8 @@ def _snapshot(env: gym.Env) -> np.ndarray:
     return s
 
 
-def _on_wall(env: gym.Env) -> bool:
+def _in_contact(env: gym.Env) -> bool:
+    """Any contact: the wall's patches or the entry guide."""
     return bool(env.unwrapped.physics.data.ncon > 0)
 
 
@@ -81,9 +82,8 @@ def press_states(env_id: str, n: int, seed: int) -> list[np.ndarray]:
     rng = np.random.default_rng(seed)
     out = []
     while len(out) < n:
-        a = 0.5 * (pose - u.physics.actuation_mm) / u.action_gains_mm + rng.uniform(-0.05, 0.05, 5)
-        u.step(np.clip(a, -ACTION_LIMIT, ACTION_LIMIT).astype(np.float32))
-        if _on_wall(env):
+        u.step(jiggle_action(env, pose, rng.uniform(-0.05, 0.05, 5)))
+        if _in_contact(env):
             out.append(_snapshot(env))
     env.close()
     return out
@@ -96,7 +96,7 @@ def random_states(n: int, seed: int) -> list[np.ndarray]:
     out = []
     while len(out) < n:
         _, _, term, trunc, _ = env.step(rng.uniform(-ACTION_LIMIT, ACTION_LIMIT, 5).astype(np.float32))
-        if _on_wall(env):
+        if _in_contact(env):
             out.append(_snapshot(env))
         if term or trunc:
             env.reset()
@@ -113,7 +113,7 @@ def controller_states(n: int, seed: int) -> list[np.ndarray]:
     while len(out) < n:
         obs, _, term, trunc, _ = env.step(policy(obs))
         t += 1
-        if t % 3 == 0 and _on_wall(env):
+        if t % 3 == 0 and _in_contact(env):
             out.append(_snapshot(env))
         if term or trunc:
             obs, _ = env.reset()

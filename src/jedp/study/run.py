@@ -34,11 +34,16 @@ from jedp.study.runner import StageRunner
 from jedp.study.state import Study, read_state_file
 
 
+def folder_settings(out: str | Path) -> dict[str, Any] | None:
+    """The settings the study folder ``out`` pinned in its ``state.json``; None for a new folder."""
+    path = Path(out) / "state.json"
+    return read_state_file(path).get("settings") if path.exists() else None
+
+
 def folder_rollout(out: str | Path) -> str | None:
     """The rollout the study folder ``out`` was made with (``lockstep`` for one from before the option, whose
     ``state.json`` names none); None for a new folder."""
-    path = Path(out) / "state.json"
-    prev = read_state_file(path).get("settings") if path.exists() else None
+    prev = folder_settings(out)
     return prev.get("rollout", LEGACY_ROLLOUT) if prev else None
 
 
@@ -57,8 +62,7 @@ def study_anatomies(requested: str | None, out: str | Path) -> str:
     that differs from the folder's is refused by the settings check when the study starts."""
     if requested is not None:
         return requested
-    path = Path(out) / "state.json"
-    prev = read_state_file(path).get("settings") if path.exists() else None
+    prev = folder_settings(out)
     if prev:
         envs = (prev.get("train_env"), prev.get("transfer_env"))
         for key, pair in ANATOMY_SETS.items():
